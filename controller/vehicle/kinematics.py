@@ -1,0 +1,140 @@
+"""Rigid-body kinematics in NED with zyx Euler angles (DESIGN §3).
+
+eta = [x y z phi theta psi] (NED, metres, radians), nu = [u v w p q r] (body).
+The 6-DOF kinematics are eta_dot = J(eta) nu, J = blockdiag(R_zyx, T_zyx)
+(paper eq. 1). T_zyx is singular at theta = +-90 deg; every function that needs
+T^-1 or T raises :class:`KinematicSingularityError` there instead of returning inf.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: |cos(theta)| below this is treated as the gimbal-lock singularity of T_zyx.
+COS_THETA_MIN = 1e-6
+
+
+class KinematicSingularityError(ValueError):
+    """Raised when theta is (numerically) +-90 deg, where T_zyx(phi, theta) is singular."""
+
+
+def check_pitch(theta: float) -> float:
+    """Return cos(theta), raising :class:`KinematicSingularityError` near +-90 deg."""
+    c = math.cos(theta)
+    if abs(c) < COS_THETA_MIN or not math.isfinite(c):
+        raise KinematicSingularityError(
+            f"Euler-angle kinematics are singular at theta = {math.degrees(theta):.6g} deg "
+            f"(|cos theta| = {abs(c):.3g} < {COS_THETA_MIN:g}); zyx Euler angles cannot "
+            "represent attitude at +-90 deg pitch")
+    return c
+
+
+def wrap_angle(a):
+    """Wrap angle(s) to (-pi, pi] (DESIGN §3: errors in angles are always wrapped)."""
+    w = np.remainder(np.asarray(a, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
+    w = np.where(w <= -math.pi, w + 2.0 * math.pi, w)
+    return float(w) if np.ndim(w) == 0 else w
+
+
+def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Body-to-NED rotation matrix R_zyx(phi, theta, psi) = Rz(psi) Ry(theta) Rx(phi)."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    return np.array([
+        [cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth],
+        [spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi],
+        [-sth, cth * sphi, cth * cphi],
+    ])
+
+
+def transform_zyx(phi: float, theta: float) -> np.ndarray:
+    """Angular-velocity transformation T_zyx: [phi_dot theta_dot psi_dot] = T [p q r]."""
+    cth = check_pitch(theta)
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    tth = math.sin(theta) / cth
+    return np.array([
+        [1.0, sphi * tth, cphi * tth],
+        [0.0, cphi, -sphi],
+        [0.0, sphi / cth, cphi / cth],
+    ])
+
+
+def jacobian(eta) -> np.ndarray:
+    """J(eta) = blockdiag(R_zyx, T_zyx) of eta_dot = J(eta) nu (paper eq. 1, DESIGN §3)."""
+    eta = np.asarray(eta, dtype=float)
+    J = np.zeros((6, 6))
+    J[:3, :3] = rotation_zyx(eta[3], eta[4], eta[5])
+    J[3:, 3:] = transform_zyx(eta[3], eta[4])
+    return J
+
+
+def jacobian_inverse(eta) -> np.ndarray:
+    """J(eta)^-1 = blockdiag(R^T, T^-1), with T^-1 in closed form (no numerical inverse)."""
+    eta = np.asarray(eta, dtype=float)
+    phi, theta = eta[3], eta[4]
+    check_pitch(theta)
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    Jinv = np.zeros((6, 6))
+    Jinv[:3, :3] = rotation_zyx(phi, theta, eta[5]).T
+    Jinv[3:, 3:] = np.array([
+        [1.0, 0.0, -sth],
+        [0.0, cphi, cth * sphi],
+        [0.0, -sphi, cth * cphi],
+    ])
+    return Jinv
+
+
+def jacobian_dot(eta, nu) -> np.ndarray:
+    """Analytic time derivative J_dot(eta, eta_dot) along eta_dot = J(eta) nu (DESIGN §5).
+
+    Each entry of J depends on (phi, theta, psi) only, so
+    J_dot = dJ/dphi * phi_dot + dJ/dtheta * theta_dot + dJ/dpsi * psi_dot,
+    with the Euler rates from [phi_dot theta_dot psi_dot] = T_zyx [p q r].
+    """
+    eta = np.asarray(eta, dtype=float)
+    nu = np.asarray(nu, dtype=float)
+    phi, theta, psi = eta[3], eta[4], eta[5]
+    cth = check_pitch(theta)
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    sth = math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    tth = sth / cth
+    p, q, r = nu[3], nu[4], nu[5]
+    dphi = p + (sphi * q + cphi * r) * tth
+    dth = cphi * q - sphi * r
+    dpsi = (sphi * q + cphi * r) / cth
+
+    # d R / d(phi, theta, psi), entry by entry of rotation_zyx.
+    dR_dphi = np.array([
+        [0.0, spsi * sphi + cpsi * sth * cphi, spsi * cphi - cpsi * sphi * sth],
+        [0.0, -cpsi * sphi + cphi * sth * spsi, -cpsi * cphi - sth * spsi * sphi],
+        [0.0, cth * cphi, -cth * sphi],
+    ])
+    dR_dth = np.array([
+        [-cpsi * sth, cpsi * cth * sphi, cpsi * cphi * cth],
+        [-spsi * sth, sphi * cth * spsi, cth * spsi * cphi],
+        [-cth, -sth * sphi, -sth * cphi],
+    ])
+    dR_dpsi = np.array([
+        [-spsi * cth, -cpsi * cphi - spsi * sth * sphi, cpsi * sphi - spsi * cphi * sth],
+        [cpsi * cth, -spsi * cphi + sphi * sth * cpsi, spsi * sphi + sth * cpsi * cphi],
+        [0.0, 0.0, 0.0],
+    ])
+    sec2 = 1.0 / (cth * cth)
+    dT_dphi = np.array([
+        [0.0, cphi * tth, -sphi * tth],
+        [0.0, -sphi, -cphi],
+        [0.0, cphi / cth, -sphi / cth],
+    ])
+    dT_dth = np.array([
+        [0.0, sphi * sec2, cphi * sec2],
+        [0.0, 0.0, 0.0],
+        [0.0, sphi * tth / cth, cphi * tth / cth],
+    ])
+    Jd = np.zeros((6, 6))
+    Jd[:3, :3] = dR_dphi * dphi + dR_dth * dth + dR_dpsi * dpsi
+    Jd[3:, 3:] = dT_dphi * dphi + dT_dth * dth
+    return Jd

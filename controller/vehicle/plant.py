@@ -1,0 +1,213 @@
+"""The plant simulator: NPS AUV II + current + actuators + sea disturbance, RK4 (DESIGN §4).
+
+:class:`Plant` is what the plant FMU adapts to FMI, and what in-process loops and the
+MAVLink vehicle use directly. Inputs that add up (DESIGN §4):
+
+* six actuator commands ``[delta_r delta_s delta_b delta_bp delta_bs n_rpm]``,
+  saturated at +-20 deg / +-1500 rpm, through an optional first-order lag
+  (``actuator_lag``, default 0.1 s; integrated exactly, so any lag is stable);
+* an external body wrench ``tau_ext`` (N, N m) and the seeded sea-state force.
+
+Integration is classic fixed-step RK4 with ``substeps`` sub-steps per communication
+step; inputs are held over the step (zero-order hold). A step either completes or
+leaves the state exactly as it was (it raises before committing anything).
+"""
+from __future__ import annotations
+
+import math
+
+from ..params import Param, ParameterError, ParamSet, require_finite, vector_params
+from .disturbance import GaussMarkovDisturbance
+from .kinematics import KinematicSingularityError, check_pitch
+from .npsauv import INPUT_LIMITS, NpsAuvModel
+
+PLANT_PARAMETERS = [
+    *vector_params("eta0", 6, [0.0] * 6, ["m", "m", "m", "rad", "rad", "rad"],
+                   "Initial eta = [x y z phi theta psi] (NED position, zyx Euler angles)"),
+    *vector_params("nu0", 6, [0.0] * 6, ["m/s"] * 3 + ["rad/s"] * 3,
+                   "Initial body velocity nu = [u v w p q r]"),
+    Param("current_speed", 0.0, "m/s", "Horizontal ocean current speed (constant in NED)",
+          lo=0.0, hi=20.0, variability="tunable"),
+    Param("current_direction", 0.0, "rad",
+          "Direction the current flows towards, from north, clockwise (NED)",
+          variability="tunable"),
+    Param("current_vertical", 0.0, "m/s", "Vertical ocean current, positive down",
+          lo=-5.0, hi=5.0, variability="tunable"),
+    Param("disturbance_level", 0.0, "1",
+          "Sea-state disturbance level (0 = off, 1 = moderate; scales the force std)",
+          lo=0.0, hi=100.0, variability="tunable"),
+    Param("disturbance_time_constant", 10.0, "s",
+          "Correlation time of the Gauss-Markov disturbance force", lo=0.0, lo_open=True),
+    Param("disturbance_seed", 0, "", "Seed of the disturbance generator", lo=0, hi=2**31 - 1,
+          kind="integer"),
+    Param("added_mass_scale", 1.0, "1", "Model-uncertainty factor on the added mass M_A",
+          lo=0.0, lo_open=True, hi=10.0),
+    Param("damping_scale", 1.0, "1",
+          "Model-uncertainty factor on hydrodynamic velocity terms and cross-flow drag",
+          lo=0.0, hi=10.0),
+    Param("actuator_lag", 0.1, "s", "First-order time constant of fins and propeller (0 = none)",
+          lo=0.0, hi=100.0),
+    Param("substeps", 1, "", "RK4 sub-steps per communication step", lo=1, hi=100000,
+          kind="integer"),
+]
+
+#: Parameters that only take effect at (re)initialization.
+FIXED_PARAMETERS = frozenset(p.name for p in PLANT_PARAMETERS if p.variability == "fixed")
+
+
+class Plant:
+    """NPS AUV II truth-model simulator with fixed-step RK4 (DESIGN §4).
+
+    Parameters
+    ----------
+    values : dict, optional
+        Parameter values by name (see ``PLANT_PARAMETERS``; vectors as ``eta0[1]`` ...).
+    """
+
+    def __init__(self, values: dict | None = None):
+        self.params = ParamSet(PLANT_PARAMETERS, values)
+        self.commands = [0.0] * 6
+        self.tau_ext = [0.0] * 6
+        self.reset()
+
+    # ------------------------------------------------------------ set-up
+    def reset(self) -> None:
+        """(Re)build the model from the parameters and return to the initial state."""
+        p = self.params
+        eta0 = p.vector("eta0", 6)
+        try:
+            check_pitch(eta0[4])
+        except KinematicSingularityError as exc:
+            raise ParameterError("eta0[5]", f"eta0[5] (theta) must be away from +-90 deg: {exc}") from None
+        self.model = NpsAuvModel(added_mass_scale=p["added_mass_scale"],
+                                 damping_scale=p["damping_scale"])
+        self.x = p.vector("nu0", 6) + eta0
+        self.act = [0.0] * 6
+        self.disturbance = GaussMarkovDisturbance(p["disturbance_level"],
+                                                  p["disturbance_time_constant"],
+                                                  p["disturbance_seed"])
+        self.tau_dist = [0.0] * 6
+        self.t = 0.0
+        self._nu_dot = None
+
+    def set_parameter(self, name: str, value) -> None:
+        """Set one parameter; fixed ones re-initialize the plant. Atomic on error."""
+        old = self.params[name]
+        self.params[name] = value
+        if name in FIXED_PARAMETERS:
+            try:
+                self.reset()
+            except ParameterError:
+                self.params[name] = old
+                self.reset()
+                raise
+
+    def set_commands(self, commands) -> None:
+        """Actuator commands [dr ds db dbp dbs (rad) n (rpm)]; NaN/inf rejected."""
+        self.commands = require_finite("commands", commands)
+        self._nu_dot = None
+
+    def set_tau_ext(self, tau) -> None:
+        """External body wrench [X Y Z (N) K M N (N m)]; NaN/inf rejected."""
+        self.tau_ext = require_finite("tau_ext", tau)
+        self._nu_dot = None
+
+    def set_input(self, kind: str, index: int, value: float) -> None:
+        """Set one element of ``commands`` or ``tau_ext`` (0-based); NaN/inf rejected."""
+        x = float(value)
+        if not math.isfinite(x):
+            raise ParameterError(f"{kind}[{index + 1}]", f"{kind}[{index + 1}] must be finite, got {x!r}")
+        getattr(self, kind)[index] = x
+        self._nu_dot = None
+
+    def current_ned(self) -> tuple:
+        p = self.params
+        vc, beta = p["current_speed"], p["current_direction"]
+        return (vc * math.cos(beta), vc * math.sin(beta), p["current_vertical"])
+
+    # ------------------------------------------------------------ stepping
+    def step(self, dt: float) -> None:
+        """Advance the plant by one communication step of ``dt`` seconds."""
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ParameterError("step_size", f"communication step must be > 0 s, got {dt!r}")
+        n = self.params["substeps"]
+        h = dt / n
+        lag = self.params["actuator_lag"]
+        cmd = [min(max(c, -lim), lim) for c, lim in zip(self.commands, INPUT_LIMITS)]
+        dist = self.disturbance
+        dist.level = self.params["disturbance_level"]
+        dist_state = dist.get_state() if dist.level > 0.0 else None
+        tau_dist = dist.step(dt)
+        extra = [a + b for a, b in zip(self.tau_ext, tau_dist)]
+        cur = self.current_ned()
+        f = self.model.derivative
+        x, act = self.x, self.act
+        if lag > 0.0:
+            e_half, e_full = math.exp(-0.5 * h / lag), math.exp(-h / lag)
+        try:
+            for _ in range(n):
+                if lag > 0.0:
+                    a_half = [c + (a - c) * e_half for a, c in zip(act, cmd)]
+                    a_end = [c + (a - c) * e_full for a, c in zip(act, cmd)]
+                else:
+                    act = a_half = a_end = cmd
+                k1 = f(x, act, cur, extra)
+                k2 = f([xi + 0.5 * h * ki for xi, ki in zip(x, k1)], a_half, cur, extra)
+                k3 = f([xi + 0.5 * h * ki for xi, ki in zip(x, k2)], a_half, cur, extra)
+                k4 = f([xi + h * ki for xi, ki in zip(x, k3)], a_end, cur, extra)
+                x = [xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                     for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
+                act = a_end
+            if not all(math.isfinite(v) for v in x):
+                raise FloatingPointError(f"state became non-finite at t = {self.t + dt:g} s")
+        except Exception:
+            if dist_state is not None:
+                dist.set_state(dist_state)
+            raise
+        self.x, self.act, self.tau_dist = x, list(act), list(tau_dist)
+        self.t += dt
+        self._nu_dot = None
+
+    # ------------------------------------------------------------ outputs
+    @property
+    def nu(self) -> list:
+        return self.x[0:6]
+
+    @property
+    def eta(self) -> list:
+        return self.x[6:12]
+
+    @property
+    def speed(self) -> float:
+        """U = sqrt(u^2 + v^2 + w^2), ground velocity (model spec §5)."""
+        u, v, w = self.x[0], self.x[1], self.x[2]
+        return math.sqrt(u * u + v * v + w * w)
+
+    @property
+    def nu_dot(self) -> list:
+        """True body acceleration at the present state under the held inputs (lazy)."""
+        if self._nu_dot is None:
+            extra = [a + b for a, b in zip(self.tau_ext, self.tau_dist)]
+            self._nu_dot = self.model.derivative(self.x, self.act, self.current_ned(), extra)[0:6]
+        return self._nu_dot
+
+    # ------------------------------------------------------------ state
+    def get_state(self) -> dict:
+        """Everything that determines the future: JSON-serializable."""
+        return {"t": self.t, "x": list(self.x), "act": list(self.act),
+                "commands": list(self.commands), "tau_ext": list(self.tau_ext),
+                "tau_dist": list(self.tau_dist), "params": self.params.as_dict(),
+                "disturbance": self.disturbance.get_state()}
+
+    def set_state(self, state: dict) -> None:
+        values = state["params"]
+        self.params.update(values)
+        self.reset()
+        self.t = float(state["t"])
+        self.x = [float(v) for v in state["x"]]
+        self.act = [float(v) for v in state["act"]]
+        self.commands = [float(v) for v in state["commands"]]
+        self.tau_ext = [float(v) for v in state["tau_ext"]]
+        self.tau_dist = [float(v) for v in state["tau_dist"]]
+        self.disturbance.set_state(state["disturbance"])
+        self._nu_dot = None

@@ -1,0 +1,79 @@
+"""Plant FMU: the NPS AUV II truth model (controller.vehicle.plant) as FMI 2.0 co-simulation.
+
+A thin adapter: variables and their FMI metadata only; the model, the integrator, the
+validation and the state all live in the library. Interface: DESIGN §7.
+"""
+import importlib
+
+from pythonfmu import DefaultExperiment
+
+# The builder replaces this name with the bundled copy's private, build-specific name
+# (DESIGN §11 gotcha 1: two FMUs in one process share one interpreter).
+LIBRARY = "controller"
+_plant = importlib.import_module(LIBRARY + ".vehicle.plant")
+_npsauv = importlib.import_module(LIBRARY + ".vehicle.npsauv")
+_slave = importlib.import_module(LIBRARY + ".fmi.slave")
+_lib = importlib.import_module(LIBRARY)
+
+ETA_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+NU_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+NU_DOT_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2", "rad/s2")
+WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
+ETA_NAMES = ("x (north)", "y (east)", "z (down)", "roll phi", "pitch theta", "yaw psi")
+NU_NAMES = ("surge u", "sway v", "heave w", "roll rate p", "pitch rate q", "yaw rate r")
+WRENCH_NAMES = ("surge force X", "sway force Y", "heave force Z", "roll moment K",
+                "pitch moment M", "yaw moment N")
+INPUTS = (("delta_r", "rad", "Rudder command (top and bottom stern rudders), saturated at +-20 deg"),
+          ("delta_s", "rad", "Stern-plane command (port and starboard), saturated at +-20 deg"),
+          ("delta_b", "rad", "Bow-plane command (top and bottom), saturated at +-20 deg"),
+          ("delta_bp", "rad", "Port bow-plane command, saturated at +-20 deg"),
+          ("delta_bs", "rad", "Starboard bow-plane command, saturated at +-20 deg"),
+          ("n_rpm", "rpm", "Propeller speed command, saturated at +-1500 rpm"))
+
+
+class NpsAuvPlant(_slave.GuardedSlave):
+    """NPS AUV II 6-DOF truth model: fins, propeller, current, sea disturbance, RK4."""
+
+    author = "ptnsmc"
+    description = ("NPS AUV II 6-DOF truth model (Healey & Lienard 1993, legacy MSS variant with "
+                   "corrections): fins, propeller, ocean current, sea-state disturbance, RK4")
+    version = _lib.__version__
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=60.0, step_size=0.01)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        plant = self.plant = _plant.Plant()
+        self.add_params(_plant.PLANT_PARAMETERS, plant.params.__getitem__, plant.set_parameter)
+        for i, (name, unit, desc) in enumerate(INPUTS):
+            self.add_real(name, "input", lambda i=i: plant.commands[i],
+                          lambda v, i=i: plant.set_input("commands", i, v), unit, desc)
+        for i in range(6):
+            self.add_real(f"tau_ext[{i + 1}]", "input", lambda i=i: plant.tau_ext[i],
+                          lambda v, i=i: plant.set_input("tau_ext", i, v), WRENCH_UNITS[i],
+                          f"External body wrench, {WRENCH_NAMES[i]} (adds to the actuators)")
+        for i in range(6):
+            self.add_real(f"eta[{i + 1}]", "output", lambda i=i: plant.x[6 + i], None,
+                          ETA_UNITS[i], f"True position/attitude, {ETA_NAMES[i]} (NED, zyx Euler)")
+        for i in range(6):
+            self.add_real(f"nu[{i + 1}]", "output", lambda i=i: plant.x[i], None,
+                          NU_UNITS[i], f"True body velocity, {NU_NAMES[i]}")
+        for i in range(6):
+            self.add_real(f"nu_dot[{i + 1}]", "output", lambda i=i: plant.nu_dot[i], None,
+                          NU_DOT_UNITS[i], f"True body acceleration, d/dt {NU_NAMES[i]}")
+        self.add_real("speed", "output", lambda: plant.speed, None, "m/s",
+                      "Speed over ground sqrt(u^2 + v^2 + w^2)")
+        for i in range(6):
+            self.add_real(f"tau_dist[{i + 1}]", "output", lambda i=i: plant.tau_dist[i], None,
+                          WRENCH_UNITS[i], f"Sea-state disturbance applied, {WRENCH_NAMES[i]}")
+        for i, (name, unit, _) in enumerate(INPUTS):
+            self.add_real(f"{name}_actual", "output", lambda i=i: plant.act[i], None, unit,
+                          f"Actuator position after saturation and lag ({name})")
+
+    def step(self, current_time, step_size):
+        self.plant.step(step_size)
+
+    def get_model_state(self):
+        return self.plant.get_state()
+
+    def set_model_state(self, state):
+        self.plant.set_state(state)

@@ -12,12 +12,13 @@ This is the plant's hydrodynamics, written from the specification in
   rigid-body and control term, plus nu_dot_c = nu_c x omega, the body-frame rate of
   change of a constant NED current (DESIGN §4).
 
-Two documented deviations, both identical to legacy MSS wherever legacy is finite
-(u > 0, forward thrust): the propeller terms are written in *product form*
-(u^2 X_prop, eps u and eps u^2 in closed form) so that they stay finite at u = 0,
-where legacy divides by zero; and the propeller inflow speed is the relative surge
-speed u_r (legacy has no current; the head variant's ground u is singular when the
-vehicle holds station in a current). See docs/model.md.
+Documented deviations, all identical to legacy MSS for forward motion (u > 0): the
+propeller terms are written in *product form* (u^2 X_prop, eps u and eps u^2 in closed
+form) so that they stay finite at u = 0, where legacy divides by zero; the propulsion
+drag is -Cd0 u|u| (legacy -Cd0 u^2, which pushes a vehicle that moves backwards further
+backwards); and the propeller inflow speed is the relative surge speed u_r (legacy has
+no current; the head variant's ground u is singular when the vehicle holds station in a
+current). See docs/model.md.
 
 State order ``x = (u v w p q r x y z phi theta psi)``, inputs
 ``ui = (delta_r delta_s delta_b delta_bp delta_bs n_rpm)`` (fins in rad, n in rpm).
@@ -149,8 +150,13 @@ def added_mass_matrix(par: NpsAuvParameters = NpsAuvParameters()) -> np.ndarray:
 
 def mass_matrix(par: NpsAuvParameters = NpsAuvParameters(),
                 added_mass_scale: float = 1.0) -> np.ndarray:
-    """M = M_RB + s * M_A (model spec §4; s is the model-uncertainty knob of DESIGN §4)."""
-    return rigid_body_mass_matrix(par) + added_mass_scale * added_mass_matrix(par)
+    """M = M_RB + s * M_A (model spec §4; s is the model-uncertainty knob of DESIGN §4).
+
+    Symmetric by construction (the coupling coefficient pairs are equal); the explicit
+    symmetrization only removes floating-point rounding differences.
+    """
+    M = rigid_body_mass_matrix(par) + added_mass_scale * added_mass_matrix(par)
+    return 0.5 * (M + M.T)
 
 
 def saturate_inputs(ui) -> list:
@@ -246,13 +252,14 @@ class NpsAuvModel:
         pp, qq, rr = p * p, q * q, r * r
         m, xG, yG, zG, Ix, Iy, Iz, Ixy, Iyz, Ixz = self._rb
 
-        # Propeller, product form (exact legacy algebra for u > 0, finite at u = 0):
-        # u^2 X_prop = Cd0 (a|a| s_u - u^2), eps*u = -u + sgn(n)(sqrt(Ct u^2 + u^2) - |u|)/k1.
+        # Propeller, product form (exact legacy algebra for u >= 0, finite at u = 0):
+        # u^2 X_prop = Cd0 (a|a| - u|u|) with a = 0.012 n, and
+        # eps*u = -u + sgn(n)(sqrt(Ct u^2 + u^2) - |u|)/k1 with Ct u^2 = 0.004 L^2 a|a|.
+        # (Legacy's -Cd0 u^2 would push a vehicle backwards when it moves backwards.)
         cd0r2, c_ct, inv_k1 = self._prop
         an = 0.012 * n_rad
-        su = 1.0 if u >= 0.0 else -1.0
-        aan = an * abs(an) * su
-        uprop = cd0r2 * (aan - uu)                      # r2 u^2 X_prop
+        aan = an * abs(an)
+        uprop = cd0r2 * (aan - u * abs(u))              # r2 u^2 X_prop
         qarg = c_ct * aan + uu
         sq = math.sqrt(qarg) if qarg > 0.0 else 0.0
         sgn_n = 1.0 if n_rad > 0.0 else (-1.0 if n_rad < 0.0 else 0.0)

@@ -18,7 +18,7 @@ import math
 
 from ..params import Param, ParameterError, ParamSet, require_finite, vector_params
 from .disturbance import GaussMarkovDisturbance
-from .kinematics import KinematicSingularityError, check_pitch
+from .kinematics import COS_THETA_MIN, KinematicSingularityError, check_pitch
 from .npsauv import INPUT_LIMITS, NpsAuvModel
 
 PLANT_PARAMETERS = [
@@ -92,6 +92,8 @@ class Plant:
 
     def set_parameter(self, name: str, value) -> None:
         """Set one parameter; fixed ones re-initialize the plant. Atomic on error."""
+        if name not in self.params:
+            self.params[name] = value  # raises: unknown parameter, with the known names
         old = self.params[name]
         self.params[name] = value
         if name in FIXED_PARAMETERS:
@@ -160,6 +162,9 @@ class Plant:
                 act = a_end
             if not all(math.isfinite(v) for v in x):
                 raise FloatingPointError(f"state became non-finite at t = {self.t + dt:g} s")
+            if math.cos(x[10]) <= COS_THETA_MIN:
+                # Pitch went through +-90 deg within the step: the Euler angles are void.
+                check_pitch(math.pi / 2)
         except Exception:
             if dist_state is not None:
                 dist.set_state(dist_state)

@@ -1,0 +1,52 @@
+"""Test-side FMI helpers: a real FMPy FMU2Slave with a logger that records messages."""
+from __future__ import annotations
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+
+
+class LoggedSlave:
+    """An instantiated FMU whose log messages land in ``self.messages`` (status, text)."""
+
+    def __init__(self, path, name="inst", start_values=None, logging_on=False, unzip_dir=None):
+        self.md = read_model_description(str(path))
+        self.dir = unzip_dir or extract(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.types = {v.name: v.type for v in self.md.modelVariables}
+        self.messages = []
+
+        def logger(env, inst, status, category, message):
+            self.messages.append((status, message.decode()))
+
+        self._cb = fmi2CallbackFunctions()
+        self._cb.logger = fmi2CallbackLoggerTYPE(logger)
+        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate(callbacks=self._cb, loggingOn=logging_on)
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for key, value in (start_values or {}).items():
+            self.set(key, value)
+        self.fmu.exitInitializationMode()
+
+    def set(self, name, value):
+        kind = self.types[name]
+        if kind == "Real":
+            self.fmu.setReal([self.vr[name]], [float(value)])
+        elif kind == "Integer":
+            self.fmu.setInteger([self.vr[name]], [int(value)])
+        elif kind == "String":
+            self.fmu.setString([self.vr[name]], [str(value)])
+        else:
+            self.fmu.setBoolean([self.vr[name]], [bool(value)])
+
+    def get(self, names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()

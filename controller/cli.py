@@ -21,6 +21,14 @@ def _cmd_plant_demo(args) -> int:
     return 0
 
 
+def _cmd_main(args) -> int:
+    from .cosim.plant_demo import run_plant_demo
+    summary = run_plant_demo(Path(args.out) / "plant_demo")
+    for key, value in summary.items():
+        print(f"{key}: {value}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ptnsmc",
@@ -42,6 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, default=120.0, help="simulated seconds (120)")
     p.add_argument("--step", type=float, default=0.01, help="communication step in s (0.01)")
     p.set_defaults(func=_cmd_plant_demo)
+
+    p = sub.add_parser("main", help="the main job: build the FMUs, run the studies, write figures",
+                       description="Build the FMUs, co-simulate the paper scenario and the "
+                                   "plant demo, write figures, CSVs and summary.json.")
+    p.add_argument("--out", default="results", help="output directory (results)")
+    p.set_defaults(func=_cmd_main)
     return parser
 
 

@@ -21,11 +21,52 @@ def _cmd_plant_demo(args) -> int:
     return 0
 
 
+def _cmd_simulate(args) -> int:
+    from .cosim.scenario import Scenario, run_scenario
+    scenario = Scenario.load(args.scenario)
+    if args.stop_time:
+        scenario.stop_time = args.stop_time
+    if args.law:
+        unknown = set(args.law) - set(scenario.laws)
+        if unknown:
+            raise ValueError(f"law(s) {', '.join(sorted(unknown))} not in the scenario "
+                             f"(it has {', '.join(scenario.laws)})")
+        scenario.laws = {k: v for k, v in scenario.laws.items() if k in args.law}
+    summary = run_scenario(scenario, Path(args.out), Path(args.fmus) if args.fmus else None,
+                           progress=None if not args.quiet else False)
+    from .cosim.scenario import summary_table
+    print(summary_table(summary))
+    print(f"wrote {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+def _cmd_feasibility(args) -> int:
+    import json
+    from .feasibility import check
+    report = check(args.e0, args.Lambda, args.T, args.T2, args.a, args.c, args.d, args.k,
+                   reference_velocity=args.reference_velocity,
+                   initial_velocity=args.initial_velocity, v_max=args.v_max,
+                   tau_max=args.tau_max, band=args.band)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"initial weighted error r0 = {report['r0_weighted']:.4g}; "
+          f"bound T2 + T = {report['bound_s']:g} s")
+    print(f"ideal settling time {report['ideal_settling_time_s']:.2f} s "
+          f"(sliding phase alone: {report['analytic_sliding_time_s']:.2f} s)")
+    print(f"peak speed demand {report['peak_speed_m_s']:.3g} m/s")
+    print("peak wrench demand [X Y Z K M N]: " + " ".join(f"{x:.4g}" for x in report["peak_wrench"]))
+    if "feasible" in report:
+        print(f"within the limits: {'yes' if report['feasible'] else 'no'}")
+        best = report["smallest_feasible_T_s"]
+        print("smallest feasible T: " + (f"{best:.4g} s" if best is not None
+                                         else report.get("infeasible_reason", "none")))
+    return 0
+
+
 def _cmd_main(args) -> int:
-    from .cosim.plant_demo import run_plant_demo
-    summary = run_plant_demo(Path(args.out) / "plant_demo")
-    for key, value in summary.items():
-        print(f"{key}: {value}")
+    from .cosim.mainjob import run_main_job
+    run_main_job(Path(args.out))
     return 0
 
 
@@ -50,6 +91,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, default=120.0, help="simulated seconds (120)")
     p.add_argument("--step", type=float, default=0.01, help="communication step in s (0.01)")
     p.set_defaults(func=_cmd_plant_demo)
+
+    p = sub.add_parser("simulate", help="co-simulate a scenario (FMUs under the FMPy master)",
+                       description="Build the FMUs (unless --fmus is given) and co-simulate "
+                                   "every law of a scenario; writes one CSV + JSON per law, "
+                                   "figures and summary.json in OUT.")
+    p.add_argument("scenario", help="scenario name (bundled: paper, fins, ...) or JSON file")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--fmus", help="directory with built FMUs (default: build into OUT/fmus)")
+    p.add_argument("--law", nargs="*", help="run only these laws of the scenario")
+    p.add_argument("--stop-time", type=float, help="override the scenario's stop time (s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("feasibility", help="peak demand of a PTNSMC design and the smallest feasible T",
+                       description="Ideal closed-loop error response of the predefined-time "
+                                   "law for an initial error: peak speed and wrench demand, "
+                                   "and the smallest T that respects the given limits.")
+    p.add_argument("--e0", nargs=6, type=float, required=True, metavar="E",
+                   help="initial error eta0 - eta_d(0): x y z (m) phi theta psi (rad)")
+    p.add_argument("--T", type=float, required=True, help="sliding-phase time T (s)")
+    p.add_argument("--T2", type=float, required=True, help="reaching-phase time T2 (s)")
+    p.add_argument("--a", type=float, default=0.5, help="surface exponent (0.5)")
+    p.add_argument("--c", type=float, default=2.0, help="reaching exponent c (2)")
+    p.add_argument("--d", type=float, default=0.25, help="reaching exponent d (0.25)")
+    p.add_argument("--k", type=float, default=0.05, help="switching gain (0.05)")
+    p.add_argument("--Lambda", nargs=6, type=float, default=[0.1, 0.1, 0.1, 1, 1, 1], metavar="L",
+                   help="error weighting diagonal (0.1 0.1 0.1 1 1 1)")
+    p.add_argument("--reference-velocity", nargs=6, type=float, metavar="V",
+                   help="eta_d_dot(0) (default 0)")
+    p.add_argument("--initial-velocity", nargs=6, type=float, metavar="V",
+                   help="eta_dot(0) of the vehicle (default at rest)")
+    p.add_argument("--v-max", type=float, help="speed limit (m/s) for the smallest-T search")
+    p.add_argument("--tau-max", nargs=6, type=float, metavar="TAU",
+                   help="wrench limits X Y Z K M N (0 = none)")
+    p.add_argument("--band", type=float, default=0.05, help="settling band (weighted, 0.05)")
+    p.add_argument("--json", action="store_true", help="print the full report as JSON")
+    p.set_defaults(func=_cmd_feasibility)
 
     p = sub.add_parser("main", help="the main job: build the FMUs, run the studies, write figures",
                        description="Build the FMUs, co-simulate the paper scenario and the "

@@ -65,6 +65,8 @@ class GuardedSlave(Fmi2Slave):
         self._set = {}         # value reference -> setter (validates, raises on reject)
         self._fixed = set()    # value references of fixed parameters
         self._extra = {}       # variable name -> extra XML attributes of the type element
+        self._set_plans = {}   # tuple of value references -> prepared setters
+        self._get_plans = {}   # tuple of value references -> prepared getters
         self.error_count = 0
 
     # ------------------------------------------------------------- declaring
@@ -149,21 +151,33 @@ class GuardedSlave(Fmi2Slave):
         return None
 
     # ------------------------------------------------------------- FMI calls
+    def _setters_for(self, vrs):
+        """(name, setter or None, fixed) per value reference, cached per request shape."""
+        key = tuple(vrs)
+        plan = self._set_plans.get(key)
+        if plan is None:
+            plan = [(self.vars[vr].name if vr in self.vars else f"#{vr}", self._set.get(vr),
+                     vr in self._fixed) for vr in key]
+            self._set_plans[key] = plan
+        return plan
+
     def _set_values(self, vrs, values, kind):
-        for vr, value in zip(vrs, values):
-            name = self.vars[vr].name if vr in self.vars else f"#{vr}"
-            setter = self._set.get(vr)
+        initialized, real = self._initialized, kind == "real"
+        for (name, setter, fixed), value in zip(self._setters_for(vrs), values):
             if setter is None:
                 self.report(f"{name} cannot be set (it is not an input or parameter)")
-                continue
-            if self._initialized and vr in self._fixed:
+            elif initialized and fixed:
                 self.report(f"{name} is a fixed parameter: set it before "
                             "fmi2ExitInitializationMode (value kept)")
-                continue
-            if kind == "real" and not math.isfinite(value):
+            elif real and not math.isfinite(value):
                 self.report(f"{name} must be finite, got {value!r} (value kept)")
-                continue
-            self._guard(f"set {name}", setter, value)
+            else:
+                try:
+                    setter(value)
+                except (ParameterError, FmuError) as exc:
+                    self.report(f"set {name}: {exc}")
+                except Exception as exc:
+                    self.report(f"set {name}: {type(exc).__name__}: {exc}")
 
     def set_real(self, vrs, values):
         self._set_values(vrs, values, "real")
@@ -178,9 +192,12 @@ class GuardedSlave(Fmi2Slave):
         self._set_values(vrs, values, "boolean")
 
     def get_real(self, vrs):
-        get = self._get
+        key = tuple(vrs)
+        getters = self._get_plans.get(key)
         try:
-            return [float(get[vr]()) for vr in vrs]
+            if getters is None:
+                getters = self._get_plans[key] = [self._get[vr] for vr in key]
+            return [g() for g in getters]
         except Exception as exc:
             self.report(f"getReal: {type(exc).__name__}: {exc}")
             return [math.nan] * len(vrs)

@@ -138,3 +138,63 @@ def jacobian_dot(eta, nu) -> np.ndarray:
     Jd[:3, :3] = dR_dphi * dphi + dR_dth * dth + dR_dpsi * dpsi
     Jd[3:, 3:] = dT_dphi * dphi + dT_dth * dth
     return Jd
+
+
+def jacobian_terms(eta, nu):
+    """J(eta), J(eta)^-1 and J_dot nu in one pass (the control laws' hot path).
+
+    J_dot nu is evaluated analytically along eta_dot = J nu: the position block gives
+    R (omega x v) (since R_dot = R S(omega)); the attitude block gives
+    (dT/dphi phi_dot + dT/dtheta theta_dot) omega. Same values as :func:`jacobian`,
+    :func:`jacobian_inverse` and ``jacobian_dot(eta, nu) @ nu``, with shared trigonometry.
+    """
+    phi, theta, psi = float(eta[3]), float(eta[4]), float(eta[5])
+    u, v, w, p, q, r = (float(x) for x in nu)
+    cth = check_pitch(theta)
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    sth = math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    tth = sth / cth
+    R00, R01, R02 = cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth
+    R10, R11, R12 = spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi
+    R20, R21, R22 = -sth, cth * sphi, cth * cphi
+    J = np.zeros((6, 6))
+    J[0, :3] = (R00, R01, R02)
+    J[1, :3] = (R10, R11, R12)
+    J[2, :3] = (R20, R21, R22)
+    J[3, 3:] = (1.0, sphi * tth, cphi * tth)
+    J[4, 3:] = (0.0, cphi, -sphi)
+    J[5, 3:] = (0.0, sphi / cth, cphi / cth)
+    Jinv = np.zeros((6, 6))
+    Jinv[:3, :3] = J[:3, :3].T
+    Jinv[3, 3:] = (1.0, 0.0, -sth)
+    Jinv[4, 3:] = (0.0, cphi, cth * sphi)
+    Jinv[5, 3:] = (0.0, -sphi, cth * cphi)
+    # Position block: R (omega x v).
+    cx, cy, cz = q * w - r * v, r * u - p * w, p * v - q * u
+    # Attitude block: Euler rates, then dT/dphi and dT/dtheta applied to omega.
+    sq_cr = sphi * q + cphi * r
+    dphi = p + sq_cr * tth
+    dth = cphi * q - sphi * r
+    cq_sr = cphi * q - sphi * r
+    sec2 = 1.0 / (cth * cth)
+    Jdnu = np.array([
+        R00 * cx + R01 * cy + R02 * cz,
+        R10 * cx + R11 * cy + R12 * cz,
+        R20 * cx + R21 * cy + R22 * cz,
+        dphi * cq_sr * tth + dth * sq_cr * sec2,
+        dphi * (-sphi * q - cphi * r),
+        dphi * cq_sr / cth + dth * sq_cr * sth * sec2,
+    ])
+    return J, Jinv, Jdnu
+
+
+def wrap_errors(de) -> np.ndarray:
+    """eta - eta_d with the three angle components wrapped to (-pi, pi] (DESIGN §3)."""
+    out = np.array(de, dtype=float)
+    for i in (3, 4, 5):
+        a = math.fmod(out[i] + math.pi, 2.0 * math.pi)
+        if a <= 0.0:
+            a += 2.0 * math.pi
+        out[i] = a - math.pi
+    return out

@@ -238,20 +238,10 @@ class NpsAuvModel:
         self._g = (p.W - p.B, p.xG * p.W - p.xB * p.B, p.yG * p.W - p.yB * p.B,
                    p.zG * p.W - p.zB * p.B)
 
-    # ------------------------------------------------------------------ forces
-    def forces(self, u, v, w, p, q, r, cphi, sphi, cth, sth,
-               dr, ds, db, dbp, dbs, n_rad):
-        """Generalized force on the right-hand side of M nu_dot = F (model spec §5).
-
-        Velocities are the *relative* ones (u_r, v_r, w_r) and the body rates;
-        fin angles in rad (already saturated), propeller speed in rad/s.
-        Returns the 6-tuple (X, Y, Z, K, M, N) of hydrodynamic + rigid-body Coriolis
-        + fins/propeller + cross-flow + restoring forces.
-        """
-        uu, vv, ww = u * u, v * v, w * w
-        pp, qq, rr = p * p, q * q, r * r
-        m, xG, yG, zG, Ix, Iy, Iz, Ixy, Iyz, Ixz = self._rb
-
+    def actuator_forces(self, u, v, w, p, q, r, dr, ds, db, dbp, dbs, n_rad):
+        """Fin and propeller forces tau_1..tau_6 of model spec §5 (relative velocities,
+        fins in rad, n in rad/s): the part of :meth:`forces` the actuators produce."""
+        uu = u * u
         # Propeller, product form (exact legacy algebra for u >= 0, finite at u = 0):
         # u^2 X_prop = Cd0 (a|a| - u|u|) with a = 0.012 n, and
         # eps*u = -u + sgn(n)(sqrt(Ct u^2 + u^2) - |u|)/k1 with Ct u^2 = 0.004 L^2 a|a|.
@@ -265,6 +255,39 @@ class NpsAuvModel:
         sgn_n = 1.0 if n_rad > 0.0 else (-1.0 if n_rad < 0.0 else 0.0)
         eu = -u + sgn_n * (sq - abs(u)) * inv_k1       # eps * u
         euu = eu * u                                    # eps * u^2
+
+        bsum = dbp + dbs
+        (Xrdr, Xqds, Xqdb2, Xvdr, Xwds, Xwdb2, Xdsds, Xdbdb2, Xdrdr,
+         Xqdsn, Xwdsn, Xdsdsn) = self._fx
+        X = (Xrdr * u * r * dr + (Xqds * ds + Xqdb2 * bsum) * u * q
+             + Xvdr * u * v * dr + (Xwds * ds + Xwdb2 * bsum) * u * w
+             + (Xdsds * ds * ds + Xdbdb2 * db * db + Xdrdr * dr * dr) * uu
+             + Xqdsn * q * ds * eu + Xwdsn * w * ds * eu + Xdsdsn * ds * ds * euu
+             + uprop)
+        Y = self._fy * uu * dr
+        Zds, Zdb2, Zqn, Zwn, Zdsn = self._fz
+        Z = uu * (Zds * ds + Zdb2 * bsum) + Zqn * q * eu + Zwn * w * eu + Zdsn * ds * euu
+        Kpn, Kprop, Kdb2 = self._fk
+        K = Kpn * p * eu + Kprop * uu * u + Kdb2 * uu * bsum
+        Mqn, Mwn, Mdsn, Mds, Mdb2 = self._fm
+        Mm = Mqn * q * eu + Mwn * w * eu + Mdsn * ds * euu + uu * (Mds * ds + Mdb2 * bsum)
+        Nprop, Ndr = self._fn
+        N = uu * (Nprop + Ndr * dr)
+        return X, Y, Z, K, Mm, N
+
+    # ------------------------------------------------------------------ forces
+    def forces(self, u, v, w, p, q, r, cphi, sphi, cth, sth,
+               dr, ds, db, dbp, dbs, n_rad):
+        """Generalized force on the right-hand side of M nu_dot = F (model spec §5).
+
+        Velocities are the *relative* ones (u_r, v_r, w_r) and the body rates;
+        fin angles in rad (already saturated), propeller speed in rad/s.
+        Returns the 6-tuple (X, Y, Z, K, M, N) of hydrodynamic + rigid-body Coriolis
+        + fins/propeller + cross-flow + restoring forces.
+        """
+        uu, vv, ww = u * u, v * v, w * w
+        pp, qq, rr = p * p, q * q, r * r
+        m, xG, yG, zG, Ix, Iy, Iz, Ixy, Iyz, Ixz = self._rb
 
         Xvv, Xww, Xvr, Xwq, Xvp, Xqq, Xrr, Xpr, Xpp = self._hx
         X = (Xvv * vv + Xww * ww + Xvr * v * r + Xwq * w * q + Xvp * v * p
@@ -295,23 +318,13 @@ class NpsAuvModel:
              - m * (xG * (u * r - w * p) - yG * (w * q - v * r)))
 
         # Fins and propeller (model spec §5, tau_1..tau_6).
-        bsum = dbp + dbs
-        (Xrdr, Xqds, Xqdb2, Xvdr, Xwds, Xwdb2, Xdsds, Xdbdb2, Xdrdr,
-         Xqdsn, Xwdsn, Xdsdsn) = self._fx
-        X += (Xrdr * u * r * dr + (Xqds * ds + Xqdb2 * bsum) * u * q
-              + Xvdr * u * v * dr + (Xwds * ds + Xwdb2 * bsum) * u * w
-              + (Xdsds * ds * ds + Xdbdb2 * db * db + Xdrdr * dr * dr) * uu
-              + Xqdsn * q * ds * eu + Xwdsn * w * ds * eu + Xdsdsn * ds * ds * euu
-              + uprop)
-        Y += self._fy * uu * dr
-        Zds, Zdb2, Zqn, Zwn, Zdsn = self._fz
-        Z += uu * (Zds * ds + Zdb2 * bsum) + Zqn * q * eu + Zwn * w * eu + Zdsn * ds * euu
-        Kpn, Kprop, Kdb2 = self._fk
-        K += Kpn * p * eu + Kprop * uu * u + Kdb2 * uu * bsum
-        Mqn, Mwn, Mdsn, Mds, Mdb2 = self._fm
-        Mm += Mqn * q * eu + Mwn * w * eu + Mdsn * ds * euu + uu * (Mds * ds + Mdb2 * bsum)
-        Nprop, Ndr = self._fn
-        N += uu * (Nprop + Ndr * dr)
+        a0, a1, a2, a3, a4, a5 = self.actuator_forces(u, v, w, p, q, r, dr, ds, db, dbp, dbs, n_rad)
+        X += a0
+        Y += a1
+        Z += a2
+        K += a3
+        Mm += a4
+        N += a5
 
         # Cross-flow drag, strip theory; a strip with no cross-flow adds nothing (0/0 guard).
         if v != 0.0 or w != 0.0 or q != 0.0 or r != 0.0:

@@ -1,0 +1,43 @@
+"""The main job (README command 1): build the FMUs, run the scenarios, write everything."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+
+def run_main_job(out: Path) -> dict:
+    """FMUs -> paper scenario (PTNSMC vs finite-time) -> fin scenario -> plant demo."""
+    from ..fmi.build import build_all
+    from .plant_demo import run_plant_demo
+    from .scenario import Scenario, run_scenario, summary_table
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fmus = out / "fmus"
+    print("building the FMUs ...")
+    for path in build_all(fmus):
+        print(f"  {path}")
+    overview = {}
+    for name in ("paper", "fins"):
+        scenario = Scenario.load(name)
+        print(f"co-simulating scenario '{name}' ({', '.join(scenario.laws)}) ...")
+        summary = run_scenario(scenario, out / name, fmus)
+        print(summary_table(summary))
+        overview[name] = summary
+    print("plant-only demo ...")
+    overview["plant_demo"] = run_plant_demo(out / "plant_demo")
+    (out / "summary.json").write_text(json.dumps(overview, indent=2))
+    with open(out / "summary.md", "w") as fh:
+        for name in ("paper", "fins"):
+            fh.write(f"## {name}\n\n{overview[name]['description']}\n\n")
+            fh.write(summary_table(overview[name]) + "\n")
+    print(f"wrote {out / 'summary.json'}, {out / 'summary.md'} and the figures under {out}")
+    return overview
+
+
+def copy_readme_figures(results: Path, docs: Path) -> None:
+    """Copy the figures the README shows into docs/figures (for the repository)."""
+    docs.mkdir(parents=True, exist_ok=True)
+    for png in (Path(results) / "paper" / "figures").glob("*.png"):
+        shutil.copy2(png, docs / png.name)

@@ -1,0 +1,87 @@
+"""The measures every report prints (DESIGN §9), computed from a recorded run."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..vehicle.kinematics import wrap_angle
+from ..vehicle.nominal import NominalModel
+
+AXES = ("x", "y", "z", "phi", "theta", "psi")
+
+
+def settling_time(t: np.ndarray, e_norm: np.ndarray, band: float) -> float:
+    """First time after which ||e|| stays below ``band`` to the end (inf if it never does)."""
+    above = np.nonzero(e_norm >= band)[0]
+    if len(above) == 0:
+        return float(t[0])
+    if above[-1] == len(t) - 1:
+        return math.inf
+    return float(t[above[-1] + 1])
+
+
+def chattering_index(t: np.ndarray, tau: np.ndarray) -> float:
+    """Total variation of tau per second: sum ||tau_k - tau_(k-1)|| / t_final (DESIGN §9)."""
+    duration = float(t[-1] - t[0])
+    return float(np.sum(np.linalg.norm(np.diff(tau, axis=0), axis=1)) / duration) if duration > 0 else 0.0
+
+
+def tracking_errors(eta: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
+    """eta - eta_ref per sample, angles wrapped."""
+    err = eta - eta_ref
+    err[:, 3:] = wrap_angle(err[:, 3:])
+    return err
+
+
+def lumped_disturbance(result, nominal: NominalModel) -> np.ndarray:
+    """True tau_d = M nu_dot + C nu + D nu + g - tau from the plant's true acceleration (§9)."""
+    eta, nu, nu_dot, tau = (result.vector("eta"), result.vector("nu"), result.vector("nu_dot"),
+                            result.vector("tau"))
+    # Row k holds the plant's acceleration at t_k, produced by the command held over
+    # [t_(k-1), t_k], i.e. the controller row k - 1 (either master order).
+    applied = np.vstack([np.zeros((1, 6)), tau[:-1]])
+    return np.array([nominal.lumped_disturbance(eta[k], nu[k], nu_dot[k], applied[k])
+                     for k in range(len(result.time))])
+
+
+def run_metrics(result, band: float, bound: float | None, nominal: NominalModel | None = None) -> dict:
+    """DESIGN §9 metrics of one closed-loop run."""
+    t = result.time
+    e_norm = result["e_norm"]
+    ts = settling_time(t, e_norm, band)
+    eta, eta_ref = result.vector("eta"), result.vector("eta_ref")
+    err = tracking_errors(eta, eta_ref)
+    after = t >= ts if math.isfinite(ts) else np.zeros_like(t, dtype=bool)
+    rmse = {a: (float(np.sqrt(np.mean(err[after, i] ** 2))) if after.any() else None)
+            for i, a in enumerate(AXES)}
+    tau = result.vector("tau")
+    actuators = ["alloc_delta_r", "alloc_delta_s", "alloc_delta_bp", "alloc_delta_bs", "alloc_n_rpm"]
+    out = {
+        "settling_band": band,
+        "settling_time_s": ts if math.isfinite(ts) else None,
+        "bound_s": bound,
+        "within_bound": (bool(math.isfinite(ts) and ts <= bound) if bound is not None else None),
+        "rmse": rmse,
+        "rmse_position_m": (float(np.sqrt(np.mean(np.sum(err[after, :3] ** 2, axis=1))))
+                            if after.any() else None),
+        "peak_tau": [float(v) for v in np.max(np.abs(tau), axis=0)],
+        "rms_tau": [float(v) for v in np.sqrt(np.mean(tau ** 2, axis=0))],
+        "chattering_index": chattering_index(t, tau),
+        "peak_speed_m_s": float(np.max(result["speed"])),
+        "final_e_norm": float(e_norm[-1]),
+        "peak_actuators": {a[6:]: float(np.max(np.abs(result[a]))) for a in actuators if result.has(a)},
+        "saturated_fraction": float(np.mean(result["saturated"])) if result.has("saturated") else 0.0,
+        "final_W_norm": float(result["W_norm"][-1]) if result.has("W_norm") else None,
+    }
+    if nominal is not None and result.has("nu_dot[1]"):
+        td = lumped_disturbance(result, nominal)
+        est = result.vector("tau_d_hat")
+        err_nn = np.linalg.norm(td - est, axis=1)
+        norm_td = np.linalg.norm(td, axis=1)
+        window = (after if after.any() else np.ones_like(t, dtype=bool)).copy()
+        window[0] = False
+        out["nn_error_rms"] = float(np.sqrt(np.mean(err_nn[window] ** 2)))
+        out["tau_d_rms"] = float(np.sqrt(np.mean(norm_td[window] ** 2)))
+        out["nn_error_relative"] = out["nn_error_rms"] / out["tau_d_rms"] if out["tau_d_rms"] > 0 else None
+    return out

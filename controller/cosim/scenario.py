@@ -1,0 +1,150 @@
+"""Scenarios as data files, and the job that co-simulates one (``ptnsmc simulate``).
+
+A scenario file (JSON) holds ``stop_time``, ``step``, ``order``, ``settling_band``, the
+plant's and the controller's parameters (FMI names; vectors may be given as lists,
+``eta0: [...]``; a scalar key ending in ``_deg`` is given in degrees and stored in rad
+under the name without the suffix), and ``laws``: a name -> controller-parameter
+overrides map, one co-simulation per entry. Bundled scenarios live in
+controller/scenarios/ and are found by name.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..params import ParamSet, expand_vectors
+from ..tracking import CONTROLLER_PARAMETERS
+from ..vehicle.plant import PLANT_PARAMETERS
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+def bundled_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.json"))
+
+
+def _normalize(values: dict) -> dict:
+    out = {}
+    for key, value in values.items():
+        if key.endswith("_deg") and not isinstance(value, (list, tuple)):
+            out[key[:-4]] = math.radians(float(value))
+        else:
+            out[key] = value
+    return expand_vectors(out)
+
+
+@dataclass
+class Scenario:
+    """A closed-loop experiment: plant, controller, laws to compare, time grid."""
+
+    name: str
+    description: str = ""
+    stop_time: float = 90.0
+    step: float = 0.01
+    order: str = "gauss-seidel"
+    settling_band: float = 0.05
+    plant: dict = field(default_factory=dict)
+    controller: dict = field(default_factory=dict)
+    laws: dict = field(default_factory=lambda: {"ptnsmc": {"law": "ptnsmc"}})
+    source: str = ""
+
+    @classmethod
+    def load(cls, name_or_path) -> "Scenario":
+        path = Path(name_or_path)
+        if not path.is_file():
+            candidate = SCENARIO_DIR / f"{name_or_path}.json"
+            if not candidate.exists():
+                raise FileNotFoundError(
+                    f"no scenario file {name_or_path!r}; bundled scenarios: "
+                    + ", ".join(bundled_scenarios()))
+            path = candidate
+        data = json.loads(path.read_text())
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "") -> "Scenario":
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown scenario keys: {', '.join(sorted(unknown))}")
+        sc = cls(**{k: copy.deepcopy(v) for k, v in data.items() if k != "source"}, source=source)
+        sc.plant = _normalize(sc.plant)
+        sc.controller = _normalize(sc.controller)
+        sc.laws = {name: _normalize(over) for name, over in sc.laws.items()}
+        sc.validate()
+        return sc
+
+    def validate(self) -> None:
+        """Every value checked against the parameter tables before anything runs."""
+        ParamSet(PLANT_PARAMETERS, self.plant)
+        for name in self.laws:
+            ParamSet(CONTROLLER_PARAMETERS, self.controller_params(name))
+        if not (self.step > 0 and self.stop_time > self.step):
+            raise ValueError(f"need 0 < step < stop_time, got step = {self.step}, stop_time = {self.stop_time}")
+
+    def controller_params(self, law: str) -> dict:
+        return {**self.controller, **self.laws[law]}
+
+    def bound(self, law: str) -> float | None:
+        params = ParamSet(CONTROLLER_PARAMETERS, self.controller_params(law))
+        return params["T2"] + params["T_pre"] if params["law"] == "ptnsmc" else None
+
+
+def run_scenario(scenario: Scenario, out: Path, fmu_dir: Path | None = None,
+                 progress: bool | None = None, figures: bool = True) -> dict:
+    """Co-simulate every law of ``scenario`` with the FMUs; write CSV, JSON, figures, summary."""
+    from ..fmi.build import build_all
+    from ..vehicle.nominal import NominalModel
+    from .master import CoSimulation
+    from .metrics import run_metrics
+    from .plots import paper_figures
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if fmu_dir is None:
+        fmu_dir = out / "fmus"
+        build_all(fmu_dir)
+    fmu_dir = Path(fmu_dir)
+    runs, summary = {}, {"scenario": scenario.name, "description": scenario.description,
+                         "source": scenario.source, "laws": {}}
+    for law in scenario.laws:
+        params = scenario.controller_params(law)
+        ps = ParamSet(CONTROLLER_PARAMETERS, params)
+        cosim = CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu",
+                             scenario.plant, params, scenario.step, scenario.order)
+        result = cosim.run(scenario.stop_time, progress=progress)
+        nominal = NominalModel(ps["coriolis"], ps["restoring"] == "compensate")
+        metrics = run_metrics(result, scenario.settling_band, scenario.bound(law), nominal)
+        result.meta["scenario"] = scenario.name
+        result.meta["law"] = law
+        result.meta["metrics"] = metrics
+        result.write(out / f"{scenario.name}_{law}.csv")
+        runs[law] = result
+        summary["laws"][law] = {**metrics, "real_time_factor": result.meta["real_time_factor"],
+                                "us_per_step": result.meta["us_per_step"]}
+    if figures:
+        summary["figures"] = paper_figures(runs, out / "figures", scenario.bound(next(iter(runs))),
+                                           scenario.settling_band)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.md").write_text(summary_table(summary))
+    return summary
+
+
+def summary_table(summary: dict) -> str:
+    """Markdown table of the headline metrics, one row per law."""
+    def fmt(x, spec=".2f"):
+        return "-" if x is None else format(x, spec)
+    rows = ["| law | settling time (s) | bound T2+T (s) | within bound | RMSE pos (m) | "
+            "chattering (N/s) | peak X (N) | peak Y (N) | peak Z (N) | peak N (N m) | NN error (rel) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for law, m in summary["laws"].items():
+        peak = m["peak_tau"]
+        rows.append(f"| {law} | {fmt(m['settling_time_s'])} | {fmt(m['bound_s'], '.0f')} | "
+                    f"{'-' if m['within_bound'] is None else ('yes' if m['within_bound'] else 'no')} | "
+                    f"{fmt(m['rmse_position_m'], '.4f')} | {fmt(m['chattering_index'], '.0f')} | "
+                    f"{peak[0]:.0f} | {peak[1]:.0f} | {peak[2]:.0f} | {peak[5]:.0f} | "
+                    f"{fmt(m.get('nn_error_relative'), '.3f')} |")
+    return "\n".join(rows) + "\n"

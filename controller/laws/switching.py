@@ -1,0 +1,21 @@
+"""The switching term of sliding-mode reaching laws: sgn or a boundary layer (DESIGN §5)."""
+from __future__ import annotations
+
+import numpy as np
+
+SWITCHING = ("sign", "sat", "tanh")
+
+
+def switching(s: np.ndarray, kind: str, boundary: float) -> np.ndarray:
+    """Element-wise sgn(s), sat(s / Phi_b) or tanh(s / Phi_b).
+
+    sgn gives the ideal (finite-time) reaching; the boundary layers trade a residual of
+    order Phi_b in s for far less chattering.
+    """
+    if kind == "sign":
+        return np.sign(s)
+    if kind == "sat":
+        return np.clip(s / boundary, -1.0, 1.0)
+    if kind == "tanh":
+        return np.tanh(s / boundary)
+    raise ValueError(f"switching must be one of {', '.join(SWITCHING)}, got {kind!r}")

@@ -1,0 +1,105 @@
+"""RBF network estimating the lumped disturbance tau_d (paper eqs. 22-28, DESIGN §5).
+
+    tau_d_hat = W_hat^T h(z),   h_i(z) = exp(-||z - mu_i||^2 / (2 sigma^2))   (eqs. 24, 27)
+
+with an optional constant unit (bias) appended to h, so the network can represent the
+slowly varying part of tau_d (steady current drag) exactly.
+
+Adaptive law. The paper's eq. 29 needs W_tilde = W - W_hat, which contains the unknown
+ideal weights W: it cannot be computed. This project uses instead the law of the
+Lyapunov function V = 1/2 ||s||^2 + 1/2 tr(Gamma^-1 W_tilde Gamma_o^-1 W_tilde^T)
+(DESIGN §5, with a constant output-side gain Gamma_o):
+
+    W_hat_dot = Gamma ( h s^T Lambda J M^-1 Gamma_o - sigma_w W_hat ),
+
+which cancels the W_tilde cross term of V_dot exactly for any symmetric positive
+definite Gamma_o. The tracking controller uses Gamma_o = M Lambda^-2 M, so that
+Lambda J M^-1 Gamma_o = Lambda J Lambda^-2 M and the network corrects the weighted error
+acceleration at the same rate Gamma ||h||^2 on every axis (Gamma_o = I is DESIGN's
+literal form, whose rates differ by the square of M^-1 across axes: four orders of
+magnitude for this vehicle). The sigma-modification keeps W_hat bounded without
+persistent excitation; an optional projection keeps ||W_hat||_F <= W_max. The learning
+term is integrated with the controller's step (explicit Euler), the leakage exactly.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def latin_hypercube(n: int, dim: int, seed: int, lo: float = -1.0, hi: float = 1.0) -> np.ndarray:
+    """n seeded Latin-hypercube points in [lo, hi]^dim (one point per stratum and axis)."""
+    rng = np.random.default_rng(seed)
+    strata = np.stack([rng.permutation(n) for _ in range(dim)], axis=1)
+    return lo + (hi - lo) * (strata + rng.uniform(size=(n, dim))) / n
+
+
+class RbfNetwork:
+    """Gaussian RBF network with N centres in a normalized input space, 6 outputs.
+
+    Parameters
+    ----------
+    n_centers : int
+        Number of Gaussian units N (0: bias only, or nothing).
+    input_dim : int
+        Dimension of z.
+    width : float
+        Width sigma of every unit (z is normalized to about [-1, 1]).
+    gamma : float
+        Adaptation gain Gamma (scalar, 1/s^2 with the controller's Gamma_o).
+    sigma_w : float
+        sigma-modification rate (1/s), >= 0.
+    w_max : float
+        Projection radius on ||W_hat||_F; 0 disables the projection.
+    seed : int
+        Seed of the Latin-hypercube centres.
+    bias : bool
+        Append a constant unit to h.
+    """
+
+    def __init__(self, n_centers: int = 48, input_dim: int = 12, width: float = 2.0,
+                 gamma: float = 1.0, sigma_w: float = 0.1, w_max: float = 0.0,
+                 seed: int = 0, bias: bool = True, outputs: int = 6):
+        if n_centers < 0 or input_dim < 1:
+            raise ValueError("n_centers must be >= 0 and input_dim >= 1")
+        if not width > 0.0:
+            raise ValueError(f"RBF width must be > 0, got {width!r}")
+        self.centers = latin_hypercube(n_centers, input_dim, seed) if n_centers else np.zeros((0, input_dim))
+        self.width = float(width)
+        self.gamma = float(gamma)
+        self.sigma_w = float(sigma_w)
+        self.w_max = float(w_max)
+        self.bias = bool(bias)
+        self.size = n_centers + (1 if bias else 0)
+        self.W = np.zeros((self.size, outputs))
+        self._inv2s2 = 1.0 / (2.0 * self.width ** 2)
+
+    def features(self, z) -> np.ndarray:
+        """h(z) (eq. 24), with the bias unit last when enabled."""
+        z = np.asarray(z, dtype=float)
+        d = self.centers - z
+        h = np.exp(-np.einsum("ij,ij->i", d, d) * self._inv2s2)
+        return np.append(h, 1.0) if self.bias else h
+
+    def output(self, h) -> np.ndarray:
+        """tau_d_hat = W_hat^T h (eq. 27)."""
+        return self.W.T @ h
+
+    def update(self, h, s, A, dt: float) -> None:
+        """One step of W_hat_dot = Gamma (h s^T A - sigma_w W_hat) (replaces eq. 29).
+
+        ``A`` is Lambda J M^-1 Gamma_o (6 x 6).
+        """
+        g = self.gamma * dt
+        if self.sigma_w > 0.0:
+            self.W *= math.exp(-g * self.sigma_w)
+        self.W += g * np.outer(h, s @ A)
+        if self.w_max > 0.0:
+            norm = math.sqrt(float(np.einsum("ij,ij->", self.W, self.W)))
+            if norm > self.w_max:
+                self.W *= self.w_max / norm
+
+    @property
+    def weight_norm(self) -> float:
+        return math.sqrt(float(np.einsum("ij,ij->", self.W, self.W)))

@@ -129,6 +129,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the full report as JSON")
     p.set_defaults(func=_cmd_feasibility)
 
+    try:  # the MAVLink side registers its own subcommands (bridge, vehicle, ...)
+        from hil_bridge.cli import add_subcommands
+    except ImportError:
+        add_subcommands = None
+    if add_subcommands is not None:
+        add_subcommands(sub)
+
     p = sub.add_parser("main", help="the main job: build the FMUs, run the studies, write figures",
                        description="Build the FMUs, co-simulate the paper scenario and the "
                                    "plant demo, write figures, CSVs and summary.json.")

@@ -13,7 +13,8 @@ Lyapunov function V = 1/2 ||s||^2 + 1/2 tr(Gamma^-1 W_tilde Gamma_o^-1 W_tilde^T
     W_hat_dot = Gamma ( h s^T Lambda J M^-1 Gamma_o - sigma_w W_hat ),
 
 which cancels the W_tilde cross term of V_dot exactly for any symmetric positive
-definite Gamma_o. The tracking controller uses Gamma_o = M Lambda^-2 M, so that
+definite Gamma_o. The explicit update's step gain is capped where the discretization
+would otherwise be unstable (see :meth:`RbfNetwork.update`). The tracking controller uses Gamma_o = M Lambda^-2 M, so that
 Lambda J M^-1 Gamma_o = Lambda J Lambda^-2 M and the network corrects the weighted error
 acceleration at the same rate Gamma ||h||^2 on every axis (Gamma_o = I is DESIGN's
 literal form, whose rates differ by the square of M^-1 across axes: four orders of
@@ -86,12 +87,19 @@ class RbfNetwork:
         """tau_d_hat = W_hat^T h (eq. 27)."""
         return self.W.T @ h
 
-    def update(self, h, s, A, dt: float) -> None:
+    def update(self, h, s, A, dt: float, loop_gain: float = 1.0) -> None:
         """One step of W_hat_dot = Gamma (h s^T A - sigma_w W_hat) (replaces eq. 29).
 
-        ``A`` is Lambda J M^-1 Gamma_o (6 x 6).
+        ``A`` is Lambda J M^-1 Gamma_o (6 x 6). ``loop_gain`` bounds the largest eigenvalue
+        of A M^-1 J^T Lambda (how fast tau_d_hat moves s per unit of Gamma ||h||^2). The
+        explicit step is stable only while dt Gamma ||h||^2 loop_gain stays well below 1,
+        so the step's gain is capped at 0.5 / (||h||^2 loop_gain): a discrete-time
+        safeguard that leaves the continuous-time law unchanged whenever it is resolved.
         """
         g = self.gamma * dt
+        cap = 0.5 / max(float(h @ h) * loop_gain, 1e-12)
+        if g > cap:
+            g = cap
         if self.sigma_w > 0.0:
             self.W *= math.exp(-g * self.sigma_w)
         self.W += g * np.outer(h, s @ A)

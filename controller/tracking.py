@@ -205,7 +205,11 @@ class TrackingController:
             A = (self._lam_scale * J) @ nom.M
             if np.any(short):
                 A = A * ~short
-            self.network.update(h, s, A, dt)
+            # A M^-1 J^T Lambda = blockdiag(I, T T^T) for block-uniform Lambda: its largest
+            # eigenvalue, bounded by Gershgorin on T T^T, sets the network's loop gain.
+            T = J[3:, 3:]
+            loop_gain = max(1.0, float(np.max(np.sum(np.abs(T @ T.T), axis=1))))
+            self.network.update(h, s, A, dt, loop_gain)
         zero = [0.0] * 6
         self.t = t
         self.out = {

@@ -1,0 +1,185 @@
+"""The project's FMUs under FMPy, as the MAVLink side uses them (DESIGN §7, §10).
+
+Thin wrappers over :class:`controller.cosim.master.FmuInstance` and ``RealPort`` (the
+co-simulation master's FMI hosting, reused as is): one ctypes call per group of
+variables per step. The controller FMU sees exactly what it sees under the master --
+``eta[1..6]``, ``nu[1..6]`` in, ``doStep(t, h)`` holds the command for [t, t + h] -- only
+the other end of the connection changes.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from controller.cosim.master import CosimError, FmuInstance, RealPort
+
+ETA = [f"eta[{i}]" for i in range(1, 7)]
+NU = [f"nu[{i}]" for i in range(1, 7)]
+TAU = [f"tau[{i}]" for i in range(1, 7)]
+TAU_EXT = [f"tau_ext[{i}]" for i in range(1, 7)]
+ETA_REF = [f"eta_ref[{i}]" for i in range(1, 7)]
+NU_DOT = [f"nu_dot[{i}]" for i in range(1, 7)]
+CONTROLLER_OUTPUTS = TAU + ETA_REF + ["e_norm", "s_norm", "saturated"]
+PLANT_OUTPUTS = ETA + NU + NU_DOT
+
+__all__ = ["ControllerHost", "PlantHost", "default_fmu", "CosimError"]
+
+
+def default_fmu(model_identifier: str) -> Path:
+    """Path of a built FMU (``NpsAuvPlant`` or ``PtnsmcController``) for this checkout.
+
+    Built once per source hash into the temp directory (``ptnsmc-fmus-<hash>``) and reused;
+    the build goes to a private directory first and is moved in atomically, so that a
+    bridge and a vehicle started together do not load a half-written file.
+    """
+    from controller.fmi.build import build_fmu, build_hash
+
+    cache = Path(tempfile.gettempdir()) / f"ptnsmc-fmus-{build_hash()}"
+    target = cache / f"{model_identifier}.fmu"
+    if target.exists():
+        return target
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{model_identifier}-", dir=cache))
+    try:
+        built = build_fmu(model_identifier, tmp)
+        os.replace(built, target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return target
+
+
+def _check_path(path, what: str) -> Path:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} FMU {path} does not exist (build it with 'ptnsmc build-fmus')")
+    return path
+
+
+class ControllerHost:
+    """The controller FMU, stepped once per control period by the bridge.
+
+    Parameters
+    ----------
+    path : path
+        ``PtnsmcController.fmu``.
+    params : dict
+        Controller parameters by FMI name (``law``, ``T_pre``, ``tau_limit[1]``, ...).
+    start_time : float
+        FMI start time, s.
+    """
+
+    def __init__(self, path, params: dict | None = None, start_time: float = 0.0):
+        self.path = _check_path(path, "controller")
+        self.params = dict(params or {})
+        actuation = self.params.get("actuation", "wrench")
+        if actuation != "wrench":
+            raise ValueError("the MAVLink profiles command a body wrench: the controller needs "
+                             f"actuation = 'wrench', got {actuation!r}")
+        self.inst = FmuInstance(self.path, "controller")
+        try:
+            missing = [n for n in ETA + NU + CONTROLLER_OUTPUTS if n not in self.inst.vr]
+            if missing:
+                raise CosimError(f"{self.path.name} lacks the variables {', '.join(missing)}")
+            self.inst.initialize(start_time, self.params)
+            self.inputs = RealPort(self.inst, ETA + NU)
+            self.outputs = RealPort(self.inst, CONTROLLER_OUTPUTS)
+        except Exception:
+            self.inst.fmu.freeInstance()
+            raise
+        self._closed = False
+
+    def step(self, t: float, h: float, eta, nu) -> np.ndarray:
+        """Set eta, nu (at t), doStep(t, h); returns the outputs (``CONTROLLER_OUTPUTS`` order).
+
+        The returned array is a view that the next call overwrites.
+        """
+        v = self.inputs.values
+        v[:6] = eta
+        v[6:] = nu
+        self.inputs.put()
+        self.inst.do_step(t, h)
+        return self.outputs.get()
+
+    @staticmethod
+    def tau(out: np.ndarray) -> np.ndarray:
+        return out[0:6]
+
+    @staticmethod
+    def eta_ref(out: np.ndarray) -> np.ndarray:
+        return out[6:12]
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.inst.close()
+
+
+class PlantHost:
+    """The plant FMU, driven by a body wrench (``tau_ext``) and stepped by the vehicle.
+
+    Parameters
+    ----------
+    path : path
+        ``NpsAuvPlant.fmu``.
+    params : dict
+        Plant parameters by FMI name (``eta0[1]``, ``current_speed``, ...).
+    """
+
+    def __init__(self, path, params: dict | None = None, start_time: float = 0.0):
+        self.path = _check_path(path, "plant")
+        self.params = dict(params or {})
+        self.start_time = float(start_time)
+        self._open()
+
+    def _open(self):
+        self.inst = FmuInstance(self.path, "plant")
+        try:
+            self.inst.initialize(self.start_time, self.params)
+            self.wrench_in = RealPort(self.inst, TAU_EXT)
+            self.state_out = RealPort(self.inst, PLANT_OUTPUTS)
+        except Exception:
+            self.inst.fmu.freeInstance()
+            raise
+        self.t = self.start_time
+        self._closed = False
+        self.wrench_in.values[:] = 0.0
+        self.wrench_in.put()
+        self.y = self.state_out.get().copy()
+
+    def reset(self) -> None:
+        """Back to the initial state (a fresh instance: FMI 2.0 has no cheaper reset for it)."""
+        self.close()
+        self._open()
+
+    def set_wrench(self, tau) -> None:
+        """External body wrench [X Y Z K M N] (N, N m), held over the next step."""
+        self.wrench_in.values[:] = tau
+        self.wrench_in.put()
+
+    def step(self, h: float) -> np.ndarray:
+        """doStep(t, h); returns [eta(6) nu(6) nu_dot(6)] at t + h (a copy)."""
+        self.inst.do_step(self.t, h)
+        self.t += h
+        self.y = self.state_out.get().copy()
+        return self.y
+
+    @property
+    def eta(self) -> np.ndarray:
+        return self.y[0:6]
+
+    @property
+    def nu(self) -> np.ndarray:
+        return self.y[6:12]
+
+    @property
+    def nu_dot(self) -> np.ndarray:
+        return self.y[12:18]
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.inst.close()

@@ -1,0 +1,149 @@
+"""The co-simulation master, its files, libcosim and SSP, and the CLI around them."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from controller.cosim.master import CoSimulation, CosimError
+from controller.cosim.scenario import Scenario, run_scenario
+from controller.tracking import TrackingController
+from controller.vehicle.plant import Plant
+
+SC = Scenario.load("paper")
+
+
+def _inprocess(plant_params, ctrl_params, dt, n):
+    plant, ctl = Plant(plant_params), TrackingController(ctrl_params)
+    eta = []
+    for k in range(n + 1):
+        eta.append(plant.eta)
+        out = ctl.step(k * dt, (k + 1) * dt - k * dt, plant.eta, plant.nu)
+        if k == n:
+            break
+        plant.set_tau_ext(out["tau_ext"])
+        plant.set_commands(out["commands"])
+        plant.step((k + 1) * dt - k * dt)
+    return np.array(eta)
+
+
+def test_fmu_loop_equals_library_loop(fmu_dir):
+    params = SC.controller_params("ptnsmc")
+    res = CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu",
+                       SC.plant, params, 0.01).run(3.0, progress=False)
+    np.testing.assert_array_equal(res.vector("eta"), _inprocess(SC.plant, params, 0.01, 300))
+    assert res.meta["connections"]["plant->controller"] == [f"eta[{i}]" for i in range(1, 7)] + [
+        f"nu[{i}]" for i in range(1, 7)]
+
+
+def test_results_files_and_metrics(fmu_dir, tmp_path):
+    sc = Scenario.from_dict({**json.loads((SC.source and open(SC.source).read()) or "{}"),
+                             "stop_time": 4.0})
+    summary = run_scenario(sc, tmp_path, fmu_dir, progress=False, figures=False)
+    for law in ("ptnsmc", "ftsmc"):
+        m = summary["laws"][law]
+        for key in ("settling_time_s", "bound_s", "rmse", "chattering_index", "peak_tau"):
+            assert key in m
+        assert m["chattering_index"] > 0 and len(m["peak_tau"]) == 6
+        csv = tmp_path / f"paper_{law}.csv"
+        header = csv.read_text().splitlines()[0]
+        assert header.startswith('"time"') and '"eta[1]"' in header and '"tau[1]"' in header
+        rows = np.genfromtxt(csv, delimiter=",", skip_header=1)
+        assert rows.shape[0] == 401
+        side = json.loads(csv.with_suffix(".json").read_text())
+        assert side["law"] == law and side["versions"]["fmpy"] == "0.3.32"
+        assert side["parameters"]["plant"]["eta0[1]"] == 10.0
+    assert summary["laws"]["ptnsmc"]["bound_s"] == 50.0
+    assert json.loads((tmp_path / "summary.json").read_text())["scenario"] == "paper"
+
+
+def test_libcosim_reproduces_fmpy_master(fmu_dir, tmp_path):
+    from controller.cosim.ssp import run_libcosim, write_osp
+    params = SC.controller_params("ptnsmc")
+    osp = write_osp(tmp_path / "osp", fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu",
+                    SC.plant, params, 0.01)
+    rec = [("plant", f"eta[{i}]") for i in range(1, 7)] + [("controller", "e_norm")]
+    lc = run_libcosim(osp, 10.0, 0.01, rec)
+    res = CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu",
+                       SC.plant, params, 0.01, order="jacobi").run(10.0, progress=False)
+    eta_lc = np.column_stack([lc[k] for k in rec[:6]])
+    eta_fmpy = res.vector("eta")[1:]
+    assert eta_lc.shape == eta_fmpy.shape == (1000, 6)
+    # Same algorithm (fixed-step Jacobi); libcosim keeps time in integer ns: 1e-9 m agreement.
+    np.testing.assert_allclose(eta_lc, eta_fmpy, rtol=0, atol=1e-9)
+    assert np.linalg.norm(eta_fmpy[-1] - eta_fmpy[0]) > 1.0
+
+
+def test_ssp_archive_is_readable(fmu_dir, tmp_path):
+    from fmpy.ssp.ssd import read_ssd
+    from controller.cosim.ssp import write_ssp
+    path = write_ssp(tmp_path / "loop.ssp", fmu_dir / "NpsAuvPlant.fmu",
+                     fmu_dir / "PtnsmcController.fmu", SC.plant, SC.controller_params("ptnsmc"), 0.01, 90.0)
+    ssd = read_ssd(str(path), validate=True)
+    assert {c.name for c in ssd.system.elements} == {"plant", "controller"}
+    assert len(ssd.system.connections) == 12 + 12
+
+
+def test_gauss_seidel_and_jacobi_differ_by_one_step_delay(fmu_dir):
+    params = SC.controller_params("ptnsmc")
+    a = CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu", SC.plant, params,
+                     0.01).run(5.0, progress=False)
+    b = CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu", SC.plant, params,
+                     0.01, order="jacobi").run(5.0, progress=False)
+    # Jacobi applies each command one step later: the trajectories differ, but only slightly.
+    d = np.abs(a.vector("eta") - b.vector("eta")).max()
+    assert 0 < d < 0.5          # metres, during the most violent 5 s of the scenario
+    assert b["e_norm"][0] == 0.0 and a["e_norm"][0] > 3.0    # Jacobi: no command before step 1
+
+
+def test_master_reports_fmu_errors(fmu_dir):
+    with pytest.raises(CosimError, match="actuator_lag must be"):
+        CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu",
+                     {"actuator_lag": -1.0}, {}, 0.01).run(1.0, progress=False)
+    with pytest.raises(ValueError, match="order must be"):
+        CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu", order="random")
+
+
+def test_scenario_files_are_validated(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "bad", "plant": {"substeps": 0}}))
+    with pytest.raises(ValueError, match="substeps must be"):
+        Scenario.load(bad)
+    with pytest.raises(FileNotFoundError, match="bundled scenarios"):
+        Scenario.load("no-such-scenario")
+    assert Scenario.load("paper").plant["current_direction"] == pytest.approx(math.radians(30))
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "controller.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=600)
+
+
+@pytest.mark.parametrize("sub", ["build-fmus", "simulate", "feasibility", "plant-demo", "main"])
+def test_cli_help(sub):
+    proc = _cli(sub, "--help")
+    assert proc.returncode == 0 and "usage: ptnsmc" in proc.stdout
+
+
+def test_cli_simulate_writes_summary(fmu_dir, tmp_path):
+    scen = json.loads(open(SC.source).read())
+    scen.update(stop_time=2.0)
+    path = tmp_path / "short.json"
+    path.write_text(json.dumps(scen))
+    proc = _cli("simulate", str(path), "--out", str(tmp_path / "out"), "--fmus", str(fmu_dir),
+                "--quiet", "--law", "ptnsmc")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert set(summary["laws"]) == {"ptnsmc"}
+    assert len(summary["figures"]) >= 12
+    proc = _cli("simulate", str(path), "--out", str(tmp_path / "x"), "--fmus", str(fmu_dir), "--law", "pid")
+    assert proc.returncode == 2 and "not in the scenario" in proc.stderr
+
+
+def test_cli_feasibility():
+    proc = _cli("feasibility", "--e0", "10", "30", "-3", "0", "0", "0", "--T", "40", "--T2", "10",
+                "--k", "0.5", "--v-max", "3")
+    assert proc.returncode == 0, proc.stderr
+    assert "smallest feasible T" in proc.stdout and "peak speed demand" in proc.stdout

@@ -139,7 +139,8 @@ class Allocator:
                                       wm * (ms * uu + msn * eu * u_rel), wm * mb * uu,
                                       wz * t2, wm * t4, (-lim, -2 * lim), (lim, 2 * lim))
         ui = [dr, ds, 0.0, 0.5 * b, 0.5 * b, n]
-        nu = [u_rel, 0.0, 0.0, 0.0, 0.0, 0.0] if nu is None else [float(x) for x in nu]
+        nu = ([u_rel, 0.0, 0.0, 0.0, 0.0, 0.0] if nu is None
+              else nu.tolist() if isinstance(nu, np.ndarray) else [float(x) for x in nu])
         n_rad = n * math.pi / 30.0
         with_cmd = self.model.actuator_forces(*nu, dr, ds, 0.0, 0.5 * b, 0.5 * b, n_rad)
         without = self.model.actuator_forces(*nu, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

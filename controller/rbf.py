@@ -75,13 +75,18 @@ class RbfNetwork:
         self.size = n_centers + (1 if bias else 0)
         self.W = np.zeros((self.size, outputs))
         self._inv2s2 = 1.0 / (2.0 * self.width ** 2)
+        self._n = n_centers
+        self._c2 = np.einsum("ij,ij->i", self.centers, self.centers)
+        self._h = np.ones(self.size)   # the bias unit, when present, stays 1
 
     def features(self, z) -> np.ndarray:
         """h(z) (eq. 24), with the bias unit last when enabled."""
         z = np.asarray(z, dtype=float)
-        d = self.centers - z
-        h = np.exp(-np.einsum("ij,ij->i", d, d) * self._inv2s2)
-        return np.append(h, 1.0) if self.bias else h
+        # ||z - mu_i||^2 = ||mu_i||^2 - 2 mu_i . z + ||z||^2: one matrix-vector product.
+        d2 = self._c2 - 2.0 * (self.centers @ z) + float(z @ z)
+        out = self._h
+        np.exp(-np.maximum(d2, 0.0) * self._inv2s2, out=out[:self._n])
+        return out.copy()
 
     def output(self, h) -> np.ndarray:
         """tau_d_hat = W_hat^T h (eq. 27)."""

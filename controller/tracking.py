@@ -190,8 +190,12 @@ class TrackingController:
         ui, achieved, residual, authority = self.allocator.allocate(tau, nu[0], nu)
         fins = self.params["actuation"] == "fins"
         # Axes whose demand the actuators do not deliver (clipped wrench, or fins that
-        # saturate or have no authority on that axis).
-        short = np.abs(demand - (achieved if fins else tau)) > 0.05 * np.abs(demand) + 1.0
+        # saturate or have no authority on that axis). An unlimited wrench delivers all.
+        short = None
+        if fins or self._limited:
+            short = np.abs(demand - (achieved if fins else tau)) > 0.05 * np.abs(demand) + 1.0
+            if not short.any():
+                short = None
         # Saturation proper: the clipped wrench, or (fins) an actuator at its limit.
         saturated = 1.0 if (self._limited and np.any(tau != demand)) or (
             fins and self.allocator.at_limit(ui)) else 0.0
@@ -203,12 +207,12 @@ class TrackingController:
             # Anti-windup: no learning on an axis the actuators cannot deliver (its error is
             # then not a model error the network could remove).
             A = (self._lam_scale * J) @ nom.M
-            if np.any(short):
+            if short is not None:
                 A = A * ~short
-            # A M^-1 J^T Lambda = blockdiag(I, T T^T) for block-uniform Lambda: its largest
-            # eigenvalue, bounded by Gershgorin on T T^T, sets the network's loop gain.
-            T = J[3:, 3:]
-            loop_gain = max(1.0, float(np.max(np.sum(np.abs(T @ T.T), axis=1))))
+            # A M^-1 J^T Lambda = blockdiag(I, T T^T) for block-uniform Lambda, and
+            # T T^T = [[sec^2, 0, tan sec], [0, 1, 0], [tan sec, 0, sec^2]] (theta only):
+            # its largest eigenvalue 1 / (1 - |sin theta|) sets the network's loop gain.
+            loop_gain = 1.0 / (1.0 - abs(math.sin(float(eta[4]))))
             self.network.update(h, s, A, dt, loop_gain)
         zero = [0.0] * 6
         self.t = t

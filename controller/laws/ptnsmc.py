@@ -112,9 +112,28 @@ class Ptnsmc:
         return edot + phi(e, self.a, self.T, self.eps)
 
     def command(self, e: np.ndarray, edot: np.ndarray):
-        """Weighted acceleration command v = -Phi(e) e_dot - k sw(s) - rho(s), and s."""
-        s = self.sliding_variable(e, edot)
-        v = (-phi_jacobian_times(e, edot, self.a, self.T, self.eps)
-             - self.k * switching(s, self.switch, self.boundary)
-             - reaching_term(s, self.c, self.d, self.T2))
+        """Weighted acceleration command v = -Phi(e) e_dot - k sw(s) - rho(s), and s.
+
+        Same values as composing :func:`phi`, :func:`phi_jacobian_times` and
+        :func:`reaching_term`, with the norms and exponentials computed once.
+        """
+        a, T, eps = self.a, self.T, self.eps
+        r = math.sqrt(float(e @ e))
+        if r < eps:
+            g = surface_gain(eps, a, T, eps)
+            s = edot + g * e
+            phid = g * edot
+        else:
+            ra = r ** a
+            ex = math.exp(ra)
+            s = edot + e * (ex / (a * T * ra))
+            eh = e / r
+            p = float(eh @ edot)
+            phid = (ex / (a * T)) * ((edot - a * p * eh) / ra + a * p * eh)
+        v = -phid - self.k * switching(s, self.switch, self.boundary)
+        ns = math.sqrt(float(s @ s))
+        if ns > 0.0:
+            cd = self.c * self.d
+            pw = ns ** cd
+            v = v - s * (math.exp(pw) / (cd * self.T2 * pw))
         return v, s

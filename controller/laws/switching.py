@@ -15,7 +15,7 @@ def switching(s: np.ndarray, kind: str, boundary: float) -> np.ndarray:
     if kind == "sign":
         return np.sign(s)
     if kind == "sat":
-        return np.clip(s / boundary, -1.0, 1.0)
+        return np.minimum(np.maximum(s / boundary, -1.0), 1.0)   # np.clip's overhead is 3x
     if kind == "tanh":
         return np.tanh(s / boundary)
     raise ValueError(f"switching must be one of {', '.join(SWITCHING)}, got {kind!r}")

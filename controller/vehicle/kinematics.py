@@ -148,8 +148,9 @@ def jacobian_terms(eta, nu):
     (dT/dphi phi_dot + dT/dtheta theta_dot) omega. Same values as :func:`jacobian`,
     :func:`jacobian_inverse` and ``jacobian_dot(eta, nu) @ nu``, with shared trigonometry.
     """
-    phi, theta, psi = float(eta[3]), float(eta[4]), float(eta[5])
-    u, v, w, p, q, r = (float(x) for x in nu)
+    phi, theta, psi = (eta[3:6].tolist() if isinstance(eta, np.ndarray)
+                       else [float(a) for a in eta[3:6]])
+    u, v, w, p, q, r = nu.tolist() if isinstance(nu, np.ndarray) else [float(a) for a in nu]
     cth = check_pitch(theta)
     cphi, sphi = math.cos(phi), math.sin(phi)
     sth = math.sin(theta)

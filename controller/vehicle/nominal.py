@@ -94,9 +94,8 @@ class NominalModel:
         nu = np.asarray(nu, dtype=float)
         if self.coriolis == "paper":
             return PAPER_C @ nu
-        ab = self.M @ nu
-        a0, a1, a2, b0, b1, b2 = ab
-        u, v, w, p, q, r = nu
+        a0, a1, a2, b0, b1, b2 = (self.M @ nu).tolist()   # Python floats: faster scalar math
+        u, v, w, p, q, r = nu.tolist()
         return np.array([q * a2 - r * a1, r * a0 - p * a2, p * a1 - q * a0,
                          v * a2 - w * a1 + q * b2 - r * b1,
                          w * a0 - u * a2 + r * b0 - p * b2,

@@ -192,7 +192,7 @@ class NpsAuvModel:
         self.damping_scale = float(damping_scale)
         self.M = mass_matrix(params, added_mass_scale)
         self.Minv = np.linalg.inv(self.M)
-        self._Minv_rows = tuple(tuple(float(v) for v in row) for row in self.Minv)
+        self._Minv_flat = tuple(float(v) for v in self.Minv.ravel())
         self._build_constants()
 
     def _build_constants(self) -> None:
@@ -329,17 +329,20 @@ class NpsAuvModel:
         # Cross-flow drag, strip theory; a strip with no cross-flow adds nothing (0/0 guard).
         if v != 0.0 or w != 0.0 or q != 0.0 or r != 0.0:
             ca, cb, scale = self._cf
+            sqrt = math.sqrt
             cy = cz = cm = cn = 0.0
             for xs in self._strips:
                 vy = v + xs * r
                 vz = w - xs * q
-                u2 = vy * vy + vz * vz
+                vy2, vz2 = vy * vy, vz * vz
+                u2 = vy2 + vz2
                 if u2 > 0.0:
-                    k = (ca * vy * vy + cb * vz * vz) / math.sqrt(u2)
-                    cy += k * vy
+                    k = (ca * vy2 + cb * vz2) / sqrt(u2)
+                    kvy = k * vy
+                    cy += kvy
                     cz += k * vz
                     cm += k * (w + xs * q) * xs
-                    cn += k * vy * xs
+                    cn += kvy * xs
             Y -= scale * cy
             Z -= scale * cz
             Mm -= scale * cm
@@ -390,16 +393,18 @@ class NpsAuvModel:
                         act[0], act[1], act[2], act[3], act[4], act[5] * (math.pi / 30.0))
         if tau_extra is not None:
             F = [a + b for a, b in zip(F, tau_extra)]
-        m0, m1, m2, m3, m4, m5 = self._Minv_rows
+        (a00, a01, a02, a03, a04, a05, a10, a11, a12, a13, a14, a15, a20, a21, a22, a23, a24,
+         a25, a30, a31, a32, a33, a34, a35, a40, a41, a42, a43, a44, a45, a50, a51, a52, a53,
+         a54, a55) = self._Minv_flat
         f0, f1, f2, f3, f4, f5 = F
         ttheta = sth / cth
         return [
-            m0[0] * f0 + m0[1] * f1 + m0[2] * f2 + m0[3] * f3 + m0[4] * f4 + m0[5] * f5 + dcu,
-            m1[0] * f0 + m1[1] * f1 + m1[2] * f2 + m1[3] * f3 + m1[4] * f4 + m1[5] * f5 + dcv,
-            m2[0] * f0 + m2[1] * f1 + m2[2] * f2 + m2[3] * f3 + m2[4] * f4 + m2[5] * f5 + dcw,
-            m3[0] * f0 + m3[1] * f1 + m3[2] * f2 + m3[3] * f3 + m3[4] * f4 + m3[5] * f5,
-            m4[0] * f0 + m4[1] * f1 + m4[2] * f2 + m4[3] * f3 + m4[4] * f4 + m4[5] * f5,
-            m5[0] * f0 + m5[1] * f1 + m5[2] * f2 + m5[3] * f3 + m5[4] * f4 + m5[5] * f5,
+            a00 * f0 + a01 * f1 + a02 * f2 + a03 * f3 + a04 * f4 + a05 * f5 + dcu,
+            a10 * f0 + a11 * f1 + a12 * f2 + a13 * f3 + a14 * f4 + a15 * f5 + dcv,
+            a20 * f0 + a21 * f1 + a22 * f2 + a23 * f3 + a24 * f4 + a25 * f5 + dcw,
+            a30 * f0 + a31 * f1 + a32 * f2 + a33 * f3 + a34 * f4 + a35 * f5,
+            a40 * f0 + a41 * f1 + a42 * f2 + a43 * f3 + a44 * f4 + a45 * f5,
+            a50 * f0 + a51 * f1 + a52 * f2 + a53 * f3 + a54 * f4 + a55 * f5,
             R00 * u + R01 * v + R02 * w,
             R10 * u + R11 * v + R12 * w,
             R20 * u + R21 * v + R22 * w,

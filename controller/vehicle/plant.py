@@ -117,9 +117,9 @@ class Plant:
     def set_input(self, kind: str, index: int, value: float) -> None:
         """Set one element of ``commands`` or ``tau_ext`` (0-based); NaN/inf rejected."""
         x = float(value)
-        if not math.isfinite(x):
+        if x - x != 0.0:  # NaN or +-inf (the FMU's hot path: cheaper than math.isfinite)
             raise ParameterError(f"{kind}[{index + 1}]", f"{kind}[{index + 1}] must be finite, got {x!r}")
-        getattr(self, kind)[index] = x
+        (self.commands if kind == "commands" else self.tau_ext)[index] = x
         self._nu_dot = None
 
     def current_ned(self) -> tuple:
@@ -144,6 +144,7 @@ class Plant:
         cur = self.current_ned()
         f = self.model.derivative
         x, act = self.x, self.act
+        hh, h6 = 0.5 * h, h / 6.0
         if lag > 0.0:
             e_half, e_full = math.exp(-0.5 * h / lag), math.exp(-h / lag)
         try:
@@ -154,13 +155,12 @@ class Plant:
                 else:
                     act = a_half = a_end = cmd
                 k1 = f(x, act, cur, extra)
-                k2 = f([xi + 0.5 * h * ki for xi, ki in zip(x, k1)], a_half, cur, extra)
-                k3 = f([xi + 0.5 * h * ki for xi, ki in zip(x, k2)], a_half, cur, extra)
+                k2 = f([xi + hh * ki for xi, ki in zip(x, k1)], a_half, cur, extra)
+                k3 = f([xi + hh * ki for xi, ki in zip(x, k2)], a_half, cur, extra)
                 k4 = f([xi + h * ki for xi, ki in zip(x, k3)], a_end, cur, extra)
-                x = [xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                     for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
+                x = [xi + h6 * (a + 2.0 * (b + c) + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
                 act = a_end
-            if not all(math.isfinite(v) for v in x):
+            if not math.isfinite(sum(x)):   # any NaN or inf propagates into the sum
                 raise FloatingPointError(f"state became non-finite at t = {self.t + dt:g} s")
             if math.cos(x[10]) <= COS_THETA_MIN:
                 # Pitch went through +-90 deg within the step: the Euler angles are void.

@@ -1,0 +1,90 @@
+"""Closed-loop cost (issue 3): real-time factor of the paper scenario at dt = 0.01 s.
+
+* FMU loop: plant FMU + controller FMU under the project's FMPy master (every output of
+  both FMUs recorded at every step);
+* in-process loop: the same library objects called directly, recording the same values.
+
+Targets: FMU loop >= 50x real time, and no more than 1.3x slower than in-process.
+Best of ``--repeats`` runs of ``--seconds`` simulated seconds each.
+
+    python bench/bench_cosim.py [--seconds 30] [--repeats 3]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def inprocess(scenario, law, seconds, dt):
+    from controller.tracking import TrackingController
+    from controller.vehicle.plant import Plant
+
+    plant = Plant(scenario.plant)
+    ctl = TrackingController(scenario.controller_params(law))
+    n = int(round(seconds / dt))
+    keys = ["tau", "commands", "tau_ext", "alloc", "tau_achieved", "tau_d_hat", "eta_ref"]
+    scalars = ["s_norm", "e_norm", "saturated", "alloc_residual", "fin_authority", "W_norm"]
+    data = np.empty((n + 1, 31 + 6 * len(keys) + len(scalars)))
+    t0 = time.perf_counter()
+    for k in range(n + 1):
+        t = k * dt
+        h = (k + 1) * dt - t
+        out = ctl.step(t, h, plant.eta, plant.nu)
+        row = (plant.eta + plant.nu + plant.nu_dot + [plant.speed] + plant.tau_dist + plant.act)
+        for key in keys:
+            row += out[key]
+        row += [out[s] for s in scalars]
+        data[k] = row
+        if k == n:
+            break
+        plant.set_tau_ext(out["tau_ext"])
+        plant.set_commands(out["commands"])
+        plant.step(h)
+    return time.perf_counter() - t0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--law", default="ptnsmc")
+    args = ap.parse_args(argv)
+
+    from controller.cosim.master import CoSimulation
+    from controller.cosim.scenario import Scenario
+    from controller.fmi.build import build_all
+
+    sc = Scenario.load("paper")
+    dt = 0.01
+    with tempfile.TemporaryDirectory() as tmp:
+        fmus = Path(tmp)
+        build_all(fmus)
+        fmu_times, lib_times = [], []
+        for _ in range(args.repeats):
+            cs = CoSimulation(fmus / "NpsAuvPlant.fmu", fmus / "PtnsmcController.fmu", sc.plant,
+                              sc.controller_params(args.law), dt)
+            res = cs.run(args.seconds, progress=False)
+            fmu_times.append(res.meta["wall_s"])
+            lib_times.append(inprocess(sc, args.law, args.seconds, dt))
+        per = res.meta["us_per_step"]
+    fmu, lib = min(fmu_times), min(lib_times)
+    n = args.seconds / dt
+    print(f"paper scenario, law {args.law}, dt = {dt} s, {args.seconds:g} s simulated, best of {args.repeats}")
+    print(f"  FMU loop (FMPy master, 2 FMUs):   {args.seconds / fmu:6.1f} x real time  "
+          f"({fmu / n * 1e6:6.1f} us/step; last run: plant {per['plant']:.1f}, controller "
+          f"{per['controller']:.1f} us/step)")
+    print(f"  in-process loop (library calls): {args.seconds / lib:6.1f} x real time  "
+          f"({lib / n * 1e6:6.1f} us/step)")
+    print(f"  FMU loop / in-process:           {fmu / lib:6.2f}")
+    print("targets: FMU loop >= 50x real time; FMU / in-process <= 1.3")
+
+
+if __name__ == "__main__":
+    main()

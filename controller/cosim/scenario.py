@@ -138,13 +138,14 @@ def summary_table(summary: dict) -> str:
     def fmt(x, spec=".2f"):
         return "-" if x is None else format(x, spec)
     rows = ["| law | settling time (s) | bound T2+T (s) | within bound | RMSE pos (m) | "
-            "chattering (N/s) | peak X (N) | peak Y (N) | peak Z (N) | peak N (N m) | NN error (rel) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "chattering (N/s) | peak X (N) | peak Y (N) | peak Z (N) | peak N (N m) | NN error (rel) | "
+            "saturated (% of time) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for law, m in summary["laws"].items():
         peak = m["peak_tau"]
         rows.append(f"| {law} | {fmt(m['settling_time_s'])} | {fmt(m['bound_s'], '.0f')} | "
                     f"{'-' if m['within_bound'] is None else ('yes' if m['within_bound'] else 'no')} | "
                     f"{fmt(m['rmse_position_m'], '.4f')} | {fmt(m['chattering_index'], '.0f')} | "
                     f"{peak[0]:.0f} | {peak[1]:.0f} | {peak[2]:.0f} | {peak[5]:.0f} | "
-                    f"{fmt(m.get('nn_error_relative'), '.3f')} |")
+                    f"{fmt(m.get('nn_error_relative'), '.3f')} | {100 * m['saturated_fraction']:.0f} |")
     return "\n".join(rows) + "\n"

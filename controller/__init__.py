@@ -4,3 +4,26 @@ The library is written with relative imports only, so that the FMU builder can b
 it under a private, build-specific package name (see controller/fmi/build.py).
 """
 __version__ = "0.1.0"
+
+
+def _adopt_bundle(root: str) -> None:
+    """Add this FMU's copy of the bundled library to the search path of its packages.
+
+    Every FMU of one build bundles the same library under the same private name; the
+    first FMU loaded in a process imports it from *its* extraction directory. When that
+    directory is deleted (FMPy's ``simulate_fmu`` cleans up after itself), a later FMU
+    could no longer import a not-yet-imported submodule. Each FMU therefore adds its own
+    identical copy to the ``__path__`` of every already-imported package of the bundle.
+    """
+    import os
+    import sys
+
+    for mod_name, mod in list(sys.modules.items()):
+        if mod_name != __name__ and not mod_name.startswith(__name__ + "."):
+            continue
+        path = getattr(mod, "__path__", None)
+        if path is None:
+            continue
+        candidate = os.path.join(root, *mod_name.split(".")[1:])
+        if os.path.isdir(candidate) and candidate not in list(path):
+            path.append(candidate)

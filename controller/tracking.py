@@ -19,11 +19,13 @@ import numpy as np
 from .allocation import Allocator
 from .laws import Ftsmc, LqrBaseline, Ptnsmc
 from .laws.switching import SWITCHING
+from .observers import OBSERVERS, StateObserver
 from .params import Param, ParamSet, ParameterError, vector_params
 from .rbf import RbfNetwork
 from .trajectory import TRAJECTORY_TYPES, make_trajectory
 from .vehicle.kinematics import jacobian, jacobian_inverse, jacobian_terms, rotation_zyx, wrap_errors
 from .vehicle.nominal import NominalModel
+from .vehicle.sensors import SENSORS
 
 #: Normalization of the body velocity in the network input.
 NU_SCALE = np.array([2.0, 1.0, 1.0, 0.5, 0.5, 0.5])
@@ -83,6 +85,23 @@ CONTROLLER_PARAMETERS = [
     Param("traj_radius", 50.0, "m", "Circle radius (> 0 turns right)", lo=-1e5, hi=1e5),
     Param("traj_depth_change", 10.0, "m", "Depth change along the reference (positive down)"),
     Param("traj_depth_time", 60.0, "s", "Duration of the depth change", lo=0.0, lo_open=True),
+    Param("observer", "none", "", "State observer: none (true state, the paper's assumption), "
+          "ekf, ukf, ckf, ukf_dist (with a disturbance state)", kind="string", choices=OBSERVERS),
+    Param("nn_prior", "none", "", "observer: the disturbance observer's estimate seeds the "
+          "network (tau_d_hat = d_hat + W^T h)", kind="string", choices=("none", "observer")),
+    Param("obs_q_pos", 1e-4, "1", "Observer process noise, positions (m^2/s)", lo=0.0),
+    Param("obs_q_att", 1e-6, "1", "Observer process noise, angles (rad^2/s)", lo=0.0),
+    Param("obs_q_vel", 1e-2, "1", "Observer process noise, linear velocities (m^2/s^3)", lo=0.0),
+    Param("obs_q_rate", 1e-4, "1", "Observer process noise, body rates (rad^2/s^3)", lo=0.0),
+    Param("obs_q_dist", 1e5, "1", "Observer process noise, disturbance state (N^2/s)", lo=0.0),
+    Param("obs_p0_pos", 4.0, "1", "Initial covariance, positions (m^2)", lo=0.0, lo_open=True),
+    Param("obs_p0_att", 0.01, "1", "Initial covariance, angles (rad^2)", lo=0.0, lo_open=True),
+    Param("obs_p0_vel", 1.0, "1", "Initial covariance, linear velocities ((m/s)^2)", lo=0.0, lo_open=True),
+    Param("obs_p0_rate", 0.01, "1", "Initial covariance, body rates ((rad/s)^2)", lo=0.0, lo_open=True),
+    Param("obs_p0_dist", 1e6, "1", "Initial covariance, disturbance state (N^2)", lo=0.0, lo_open=True),
+    *[p for name, (idx, units, noise, _, what) in SENSORS.items()
+      for p in vector_params(f"obs_r_{name}", len(idx), noise, list(units),
+                             f"Observer's noise standard deviation of the {what}", lo=0.0, lo_open=True)],
 ]
 
 
@@ -125,6 +144,21 @@ class TrackingController:
         if p["nn"] == "on" and law != "lqr":
             self.network = RbfNetwork(p["nn_centers"], 12, p["nn_width"], p["nn_gamma"],
                                       p["nn_sigma_w"], p["nn_w_max"], p["nn_seed"], p["nn_bias"] == "on")
+        self.observer = None
+        self._counts = {}
+        self._observer_started = False
+        if p["observer"] != "none":
+            n = 18 if p["observer"] == "ukf_dist" else 12
+            q = [p["obs_q_pos"]] * 3 + [p["obs_q_att"]] * 3 + [p["obs_q_vel"]] * 3 + [p["obs_q_rate"]] * 3
+            p0 = [p["obs_p0_pos"]] * 3 + [p["obs_p0_att"]] * 3 + [p["obs_p0_vel"]] * 3 + [p["obs_p0_rate"]] * 3
+            if n == 18:
+                q += [p["obs_q_dist"]] * 6
+                p0 += [p["obs_p0_dist"]] * 6
+            r = {name: p.vector(f"obs_r_{name}", len(idx)) for name, (idx, *_) in SENSORS.items()}
+            try:
+                self.observer = StateObserver(p["observer"], self.nominal, q, p0, r, np.zeros(n))
+            except ValueError as exc:
+                raise ParameterError("observer", str(exc)) from None
         self.tau_limit = np.array(p.vector("tau_limit", 6))
         self._limited = bool(np.any(self.tau_limit > 0.0))
         self.allocator = Allocator()
@@ -137,7 +171,8 @@ class TrackingController:
         self.out = {"tau": z6, "commands": z6, "tau_ext": z6, "alloc": z6, "tau_achieved": z6,
                     "tau_d_hat": z6, "eta_ref": list(self.trajectory(0.0)[0]),
                     "s_norm": 0.0, "e_norm": 0.0, "saturated": 0.0, "alloc_residual": 0.0,
-                    "fin_authority": 0.0, "W_norm": 0.0}
+                    "fin_authority": 0.0, "W_norm": 0.0, "eta_hat": z6, "nu_hat": z6,
+                    "P_diag": [0.0] * 12, "dist_hat": z6, "nis": 0.0, "nees": 0.0}
         self.saturation_events = 0
 
     def set_parameter(self, name: str, value) -> None:
@@ -162,14 +197,42 @@ class TrackingController:
         return self.Lam * de, self.Lam * (J @ nu - deta_d)
 
     # ------------------------------------------------------------------ step
-    def step(self, t: float, dt: float, eta, nu) -> dict:
-        """Compute the command for [t, t + dt] from the state at t; adapt W_hat over the step."""
+    def _observe(self, eta_true, nu_true, sensors: dict):
+        """Observer update with the new samples; returns the estimate the law acts on."""
+        obs = self.observer
+        fresh = {name: values for name, (values, count) in sensors.items()
+                 if count != self._counts.get(name, 0)}
+        self._counts = {name: count for name, (_, count) in sensors.items()}
+        if not self._observer_started:
+            # Start from the first fixes that exist (position, depth, attitude), at rest.
+            x0 = obs.x.copy()
+            if "pos" in fresh:
+                x0[0:3] = fresh["pos"]
+            if "depth" in fresh:
+                x0[2] = fresh["depth"][0]
+            if "att" in fresh:
+                x0[3:6] = fresh["att"]
+            obs.filter.x = x0
+            self._observer_started = True
+        obs.update(fresh)
+        return obs.eta.copy(), obs.nu.copy()
+
+    def step(self, t: float, dt: float, eta, nu, sensors: dict | None = None) -> dict:
+        """Compute the command for [t, t + dt] from the state at t; adapt W_hat over the step.
+
+        With an observer, ``sensors`` maps sensor names to ``(values, sample_count)`` and
+        the law acts on the estimate; ``eta``/``nu`` (the true state, when known) are then
+        used only for the NEES diagnostic.
+        """
         if self._dirty:
             self.build()
         eta = np.asarray(eta, dtype=float)
         nu = np.asarray(nu, dtype=float)
         if not math.isfinite(float(eta.sum() + nu.sum())):  # NaN and inf both propagate
             raise ParameterError("eta/nu", "controller inputs eta and nu must be finite")
+        eta_true, nu_true = eta, nu
+        if self.observer is not None:
+            eta, nu = self._observe(eta_true, nu_true, sensors or {})
         eta_d, deta_d, ddeta_d = self.trajectory(t)
         nom = self.nominal
         tau_d_hat = np.zeros(6)
@@ -183,6 +246,8 @@ class TrackingController:
             if self.network is not None:
                 h = self.network.features(np.concatenate([nu / NU_SCALE, np.tanh(e)]))
                 tau_d_hat = self.network.output(h)
+            if self.observer is not None and self.params["nn_prior"] == "observer":
+                tau_d_hat = tau_d_hat + self.observer.disturbance
             tau = nom.bias(eta, nu) + nom.M @ (Jinv @ acc) - tau_d_hat
         demand = tau
         if self._limited:
@@ -225,6 +290,20 @@ class TrackingController:
             "fin_authority": 1.0 if authority else 0.0,
             "W_norm": self.network.weight_norm if self.network is not None else 0.0,
         }
+        obs = self.observer
+        if obs is not None:
+            # The prior for t + dt: the nominal model driven by the wrench held over the step
+            # (DESIGN §6). Not tau + tau_d_hat: the estimate would then be blind to what the
+            # network does to the vehicle, and the network, learning from that estimate,
+            # would wind up without bound.
+            obs.predict(tau, dt)
+            self.out.update(eta_hat=obs.eta.tolist(), nu_hat=obs.nu.tolist(),
+                            P_diag=np.diag(obs.P)[:12].tolist(), dist_hat=obs.disturbance.tolist(),
+                            nis=obs.nis if math.isfinite(obs.nis) else 0.0,
+                            nees=obs.nees(eta_true, nu_true))
+        else:
+            self.out.update(eta_hat=eta.tolist(), nu_hat=nu.tolist(), P_diag=[0.0] * 12,
+                            dist_hat=[0.0] * 6, nis=0.0, nees=0.0)
         return self.out
 
     def _lqr(self, eta, nu, eta_d, deta_d, ddeta_d):
@@ -247,7 +326,9 @@ class TrackingController:
         return {"t": self.t, "params": self.params.as_dict(), "out": {k: (list(v) if isinstance(v, list) else v)
                                                                      for k, v in self.out.items()},
                 "W": self.network.W.tolist() if self.network is not None else None,
-                "saturation_events": self.saturation_events}
+                "saturation_events": self.saturation_events,
+                "observer": self.observer.get_state() if self.observer is not None else None,
+                "counts": dict(self._counts), "observer_started": self._observer_started}
 
     def set_state(self, state: dict) -> None:
         self.params.update(state["params"])
@@ -257,6 +338,10 @@ class TrackingController:
         if self.network is not None and state["W"] is not None:
             self.network.W = np.array(state["W"], dtype=float)
         self.saturation_events = int(state["saturation_events"])
+        if self.observer is not None and state["observer"] is not None:
+            self.observer.set_state(state["observer"])
+        self._counts = {k: int(v) for k, v in state["counts"].items()}
+        self._observer_started = bool(state["observer_started"])
 
 
 def settling_bound(params: dict) -> float:

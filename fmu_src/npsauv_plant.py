@@ -4,15 +4,18 @@ A thin adapter: variables and their FMI metadata only; the model, the integrator
 validation and the state all live in the library. Interface: DESIGN §7.
 """
 import importlib
+import os
 
 from pythonfmu import DefaultExperiment
 
 # The builder replaces this name with the bundled copy's private, build-specific name
 # (DESIGN §11 gotcha 1: two FMUs in one process share one interpreter).
 LIBRARY = "controller"
+importlib.import_module(LIBRARY)._adopt_bundle(os.path.join(os.path.dirname(__file__), LIBRARY))
 _plant = importlib.import_module(LIBRARY + ".vehicle.plant")
 _npsauv = importlib.import_module(LIBRARY + ".vehicle.npsauv")
 _slave = importlib.import_module(LIBRARY + ".fmi.slave")
+_sensors = importlib.import_module(LIBRARY + ".vehicle.sensors")
 _lib = importlib.import_module(LIBRARY)
 
 ETA_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -68,6 +71,24 @@ class NpsAuvPlant(_slave.GuardedSlave):
         for i, (name, unit, _) in enumerate(INPUTS):
             self.add_real(f"{name}_actual", "output", lambda i=i: plant.act[i], None, unit,
                           f"Actuator position after saturation and lag ({name})")
+        for name, (idx, units, _, _, what) in _sensors.SENSORS.items():
+            for i in range(len(idx)):
+                var = f"meas_{name}[{i + 1}]" if len(idx) > 1 else f"meas_{name}"
+                self.add_real(var, "output", lambda n=name, i=i: plant.sensors.values[n][i],
+                              None, units[i], f"{what} reading (noisy, sample-and-hold)")
+            self.add_real(f"{name}_count", "output", lambda n=name: plant.sensors.counts[n], None,
+                          "1", f"{what}: number of samples taken (a change marks a new sample)")
+        self.enable_output_snapshot(self.all_outputs)
+
+    def all_outputs(self):
+        """All outputs in declaration order (see __init__), for a master that records everything."""
+        p = self.plant
+        sens = p.sensors
+        out = p.x[6:12] + p.x[0:6] + list(p.nu_dot) + [p.speed] + p.tau_dist + p.act
+        for name in _sensors.SENSORS:
+            out += sens.values[name]
+            out.append(float(sens.counts[name]))
+        return out
 
     def step(self, current_time, step_size):
         self.plant.step(step_size)

@@ -7,13 +7,16 @@ plant's output names (eta, nu); the command outputs carry the plant's input name
 Timing: doStep(t, h) reads eta(t), nu(t) and holds the command for [t, t + h].
 """
 import importlib
+import os
 
 from pythonfmu import DefaultExperiment
 
 # The builder replaces this name with the bundled copy's private, build-specific name.
 LIBRARY = "controller"
+importlib.import_module(LIBRARY)._adopt_bundle(os.path.join(os.path.dirname(__file__), LIBRARY))
 _tracking = importlib.import_module(LIBRARY + ".tracking")
 _slave = importlib.import_module(LIBRARY + ".fmi.slave")
+_sensors = importlib.import_module(LIBRARY + ".vehicle.sensors")
 _lib = importlib.import_module(LIBRARY)
 
 ETA_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -39,6 +42,9 @@ class PtnsmcController(_slave.GuardedSlave):
         ctl = self.ctl = _tracking.TrackingController()
         self.eta = [0.0] * 6
         self.nu = [0.0] * 6
+        # Sensor readings and sample counters, named as the plant's sensor outputs.
+        self.meas = {name: [0.0] * len(spec[0]) for name, spec in _sensors.SENSORS.items()}
+        self.counts = {name: 0.0 for name in _sensors.SENSORS}
         self.add_params(_tracking.CONTROLLER_PARAMETERS, ctl.params.__getitem__, ctl.set_parameter)
         for i in range(6):
             self.add_real(f"eta[{i + 1}]", "input", lambda i=i: self.eta[i],
@@ -48,6 +54,15 @@ class PtnsmcController(_slave.GuardedSlave):
             self.add_real(f"nu[{i + 1}]", "input", lambda i=i: self.nu[i],
                           lambda v, i=i: self.nu.__setitem__(i, float(v)), NU_UNITS[i],
                           "Measured body velocity nu, from the plant")
+        for name, (idx, units, _, _, what) in _sensors.SENSORS.items():
+            for i in range(len(idx)):
+                var = f"meas_{name}[{i + 1}]" if len(idx) > 1 else f"meas_{name}"
+                self.add_real(var, "input", lambda n=name, i=i: self.meas[n][i],
+                              lambda v, n=name, i=i: self.meas[n].__setitem__(i, float(v)),
+                              units[i], f"{what} reading, for the observer")
+            self.add_real(f"{name}_count", "input", lambda n=name: self.counts[n],
+                          lambda v, n=name: self.counts.__setitem__(n, float(v)), "1",
+                          f"{what}: sample counter (a change marks a new sample)")
         out = ctl
         for i in range(6):
             self.add_real(f"tau[{i + 1}]", "output", lambda i=i: out.out["tau"][i], None,
@@ -80,17 +95,50 @@ class PtnsmcController(_slave.GuardedSlave):
                    ("W_norm", "1", "Frobenius norm of the network weights W_hat"))
         for name, unit, desc in scalars:
             self.add_real(name, "output", lambda n=name: out.out[n], None, unit, desc)
+        for i in range(6):
+            self.add_real(f"eta_hat[{i + 1}]", "output", lambda i=i: out.out["eta_hat"][i], None,
+                          ETA_UNITS[i], "Estimated eta the law acts on (= eta when observer = none)")
+        for i in range(6):
+            self.add_real(f"nu_hat[{i + 1}]", "output", lambda i=i: out.out["nu_hat"][i], None,
+                          NU_UNITS[i], "Estimated nu the law acts on (= nu when observer = none)")
+        for i in range(12):
+            self.add_real(f"P_diag[{i + 1}]", "output", lambda i=i: out.out["P_diag"][i], None,
+                          "1", "Observer covariance diagonal, state [eta, nu] (SI units squared)")
+        for i in range(6):
+            self.add_real(f"dist_hat[{i + 1}]", "output", lambda i=i: out.out["dist_hat"][i], None,
+                          WRENCH_UNITS[i], "Disturbance-observer estimate d_hat (ukf_dist)")
+        self.add_real("nis", "output", lambda: out.out["nis"], None, "1",
+                      "Normalized innovation squared of the last measurement update")
+        self.add_real("nees", "output", lambda: out.out["nees"], None, "1",
+                      "NEES of the estimate against the eta/nu inputs (diagnostic when they are true)")
+        self.enable_output_snapshot(self.all_outputs)
+
+    def all_outputs(self):
+        """All outputs in declaration order (see __init__), for a master that records everything."""
+        o = self.ctl.out
+        return (o["tau"] + o["commands"] + o["tau_ext"] + o["alloc"] + o["tau_achieved"]
+                + o["tau_d_hat"] + o["eta_ref"]
+                + [o["s_norm"], o["e_norm"], o["saturated"], o["alloc_residual"], o["fin_authority"],
+                   o["W_norm"]]
+                + o["eta_hat"] + o["nu_hat"] + o["P_diag"] + o["dist_hat"] + [o["nis"], o["nees"]])
 
     def on_initialized(self):
         self.ctl.build()  # checks the constraints between parameters (fmi2Error if violated)
 
     def step(self, current_time, step_size):
-        self.ctl.step(current_time, step_size, self.eta, self.nu)
+        sensors = None
+        if self.ctl.observer is not None:
+            sensors = {name: (self.meas[name], int(self.counts[name])) for name in self.meas
+                       if self.counts[name] > 0}
+        self.ctl.step(current_time, step_size, self.eta, self.nu, sensors)
 
     def get_model_state(self):
-        return {"ctl": self.ctl.get_state(), "eta": list(self.eta), "nu": list(self.nu)}
+        return {"ctl": self.ctl.get_state(), "eta": list(self.eta), "nu": list(self.nu),
+                "meas": {k: list(v) for k, v in self.meas.items()}, "counts": dict(self.counts)}
 
     def set_model_state(self, state):
         self.ctl.set_state(state["ctl"])
         self.eta = [float(v) for v in state["eta"]]
         self.nu = [float(v) for v in state["nu"]]
+        self.meas = {k: [float(x) for x in v] for k, v in state["meas"].items()}
+        self.counts = {k: float(v) for k, v in state["counts"].items()}

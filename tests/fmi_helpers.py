@@ -26,7 +26,10 @@ class LoggedSlave:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=name)
-        self.fmu.instantiate(callbacks=self._cb, loggingOn=logging_on)
+        try:
+            self.fmu.instantiate(callbacks=self._cb, loggingOn=logging_on)
+        except Exception as exc:
+            raise RuntimeError(f"instantiate failed: {exc}; log: {self.messages[-3:]}") from None
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
         for key, value in (start_values or {}).items():

@@ -34,8 +34,9 @@ def test_fmu_loop_equals_library_loop(fmu_dir):
     res = CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu",
                        SC.plant, params, 0.01).run(3.0, progress=False)
     np.testing.assert_array_equal(res.vector("eta"), _inprocess(SC.plant, params, 0.01, 300))
-    assert res.meta["connections"]["plant->controller"] == [f"eta[{i}]" for i in range(1, 7)] + [
-        f"nu[{i}]" for i in range(1, 7)]
+    conn = res.meta["connections"]["plant->controller"]
+    assert conn[:12] == [f"eta[{i}]" for i in range(1, 7)] + [f"nu[{i}]" for i in range(1, 7)]
+    assert "meas_pos[1]" in conn and "pos_count" in conn        # the sensors, for observers
 
 
 def test_results_files_and_metrics(fmu_dir, tmp_path):
@@ -83,7 +84,7 @@ def test_ssp_archive_is_readable(fmu_dir, tmp_path):
                      fmu_dir / "PtnsmcController.fmu", SC.plant, SC.controller_params("ptnsmc"), 0.01, 90.0)
     ssd = read_ssd(str(path), validate=True)
     assert {c.name for c in ssd.system.elements} == {"plant", "controller"}
-    assert len(ssd.system.connections) == 12 + 12
+    assert len(ssd.system.connections) == 12 + 18 + 12
 
 
 def test_gauss_seidel_and_jacobi_differ_by_one_step_delay(fmu_dir):

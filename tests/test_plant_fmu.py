@@ -193,3 +193,16 @@ def test_errors_reach_the_host_with_logging_off(plant_fmu):
         slave.set("substeps", 0)
     assert any(s == 3 and "substeps" in m for s, m in slave.messages)
     slave.close()
+
+
+def test_output_snapshot_equals_individual_getters(plant_fmu, controller_fmu):
+    """The one-call path for 'all outputs' returns exactly what the getters return."""
+    for path, start in ((plant_fmu, START), (controller_fmu, {"observer": "ukf", "k": 0.5})):
+        slave = LoggedSlave(path, start_values=start)
+        outputs = [v.name for v in slave.md.modelVariables if v.causality == "output"]
+        for k in range(5):
+            slave.fmu.doStep(k * 0.05, 0.05)
+            together = slave.get(outputs)
+            one_by_one = [slave.get([n])[0] for n in outputs]
+            assert together == one_by_one
+        slave.close()

@@ -67,6 +67,8 @@ class GuardedSlave(Fmi2Slave):
         self._extra = {}       # variable name -> extra XML attributes of the type element
         self._set_plans = {}   # tuple of value references -> prepared setters
         self._get_plans = {}   # tuple of value references -> prepared getters
+        self._all_outputs = None   # value references of every output, in declaration order
+        self._snapshot = None      # callable giving all their values at once
         self.error_count = 0
 
     # ------------------------------------------------------------- declaring
@@ -191,8 +193,24 @@ class GuardedSlave(Fmi2Slave):
     def set_boolean(self, vrs, values):
         self._set_values(vrs, values, "boolean")
 
+    def enable_output_snapshot(self, snapshot) -> None:
+        """Serve a request for all outputs (a master recording everything) with one call.
+
+        ``snapshot()`` returns the values of every output in declaration order; it must agree
+        with the individual getters (tests check that it does).
+        """
+        self._all_outputs = tuple(vr for vr, v in self.vars.items()
+                                  if v.causality == Fmi2Causality.output)
+        self._snapshot = snapshot
+
     def get_real(self, vrs):
         key = tuple(vrs)
+        if key == self._all_outputs:
+            try:
+                return self._snapshot()
+            except Exception as exc:
+                self.report(f"getReal: {type(exc).__name__}: {exc}")
+                return [math.nan] * len(vrs)
         getters = self._get_plans.get(key)
         try:
             if getters is None:

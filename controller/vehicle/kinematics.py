@@ -87,27 +87,17 @@ def jacobian_inverse(eta) -> np.ndarray:
     return Jinv
 
 
-def jacobian_dot(eta, nu) -> np.ndarray:
-    """Analytic time derivative J_dot(eta, eta_dot) along eta_dot = J(eta) nu (DESIGN §5).
+def euler_partials(phi: float, theta: float, psi: float):
+    """Partial derivatives of R_zyx and T_zyx with respect to the Euler angles.
 
-    Each entry of J depends on (phi, theta, psi) only, so
-    J_dot = dJ/dphi * phi_dot + dJ/dtheta * theta_dot + dJ/dpsi * psi_dot,
-    with the Euler rates from [phi_dot theta_dot psi_dot] = T_zyx [p q r].
+    Returns ``(dR_dphi, dR_dtheta, dR_dpsi, dT_dphi, dT_dtheta)`` (3 x 3 each; T does not
+    depend on psi). Used by :func:`jacobian_dot` and by the observers' analytic Jacobian.
     """
-    eta = np.asarray(eta, dtype=float)
-    nu = np.asarray(nu, dtype=float)
-    phi, theta, psi = eta[3], eta[4], eta[5]
     cth = check_pitch(theta)
     cphi, sphi = math.cos(phi), math.sin(phi)
     sth = math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
     tth = sth / cth
-    p, q, r = nu[3], nu[4], nu[5]
-    dphi = p + (sphi * q + cphi * r) * tth
-    dth = cphi * q - sphi * r
-    dpsi = (sphi * q + cphi * r) / cth
-
-    # d R / d(phi, theta, psi), entry by entry of rotation_zyx.
     dR_dphi = np.array([
         [0.0, spsi * sphi + cpsi * sth * cphi, spsi * cphi - cpsi * sphi * sth],
         [0.0, -cpsi * sphi + cphi * sth * spsi, -cpsi * cphi - sth * spsi * sphi],
@@ -134,6 +124,21 @@ def jacobian_dot(eta, nu) -> np.ndarray:
         [0.0, 0.0, 0.0],
         [0.0, sphi * tth / cth, cphi * tth / cth],
     ])
+    return dR_dphi, dR_dth, dR_dpsi, dT_dphi, dT_dth
+
+
+def jacobian_dot(eta, nu) -> np.ndarray:
+    """Analytic time derivative J_dot(eta, eta_dot) along eta_dot = J(eta) nu (DESIGN §5).
+
+    Each entry of J depends on (phi, theta, psi) only, so
+    J_dot = dJ/dphi * phi_dot + dJ/dtheta * theta_dot + dJ/dpsi * psi_dot,
+    with the Euler rates from [phi_dot theta_dot psi_dot] = T_zyx [p q r].
+    """
+    eta = np.asarray(eta, dtype=float)
+    nu = np.asarray(nu, dtype=float)
+    phi, theta, psi = eta[3], eta[4], eta[5]
+    dR_dphi, dR_dth, dR_dpsi, dT_dphi, dT_dth = euler_partials(phi, theta, psi)
+    dphi, dth, dpsi = transform_zyx(phi, theta) @ nu[3:]
     Jd = np.zeros((6, 6))
     Jd[:3, :3] = dR_dphi * dphi + dR_dth * dth + dR_dpsi * dpsi
     Jd[3:, 3:] = dT_dphi * dphi + dT_dth * dth

@@ -109,3 +109,111 @@ class NominalModel:
     def lumped_disturbance(self, eta, nu, nu_dot, tau) -> np.ndarray:
         """tau_d = M nu_dot + C nu + D nu + g - tau: what the nominal model misses (DESIGN §9)."""
         return self.M @ np.asarray(nu_dot, dtype=float) + self.bias(eta, nu) - np.asarray(tau, dtype=float)
+
+
+# --------------------------------------------------------------------------- observers
+# The state observers (DESIGN §6) propagate x = [eta (6), nu (6)] (and optionally a
+# generalized disturbance d (6)) with this model and the controller's own tau:
+#     eta_dot = J(eta) nu,   M nu_dot = tau + d - C(nu) nu - D nu - g(eta).
+
+def _cross(a, b):
+    """Row-wise a x b for (N, 3) arrays (cheaper than np.cross on small arrays)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+
+
+def observer_derivative(model: NominalModel, X: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """x_dot for a batch of observer states X (N, 12) or (N, 18) with a disturbance part."""
+    eta, nu = X[:, :6], X[:, 6:12]
+    phi, th, psi = eta[:, 3], eta[:, 4], eta[:, 5]
+    cphi, sphi, cth, sth = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
+    if np.any(np.abs(cth) < 1e-6):
+        from .kinematics import check_pitch
+        check_pitch(float(th[np.argmin(np.abs(cth))]))
+    cpsi, spsi = np.cos(psi), np.sin(psi)
+    u, v, w, p, q, r = nu.T
+    out = np.empty_like(X)
+    out[:, 0] = cpsi * cth * u + (-spsi * cphi + cpsi * sth * sphi) * v + (spsi * sphi + cpsi * cphi * sth) * w
+    out[:, 1] = spsi * cth * u + (cpsi * cphi + sphi * sth * spsi) * v + (-cpsi * sphi + sth * spsi * cphi) * w
+    out[:, 2] = -sth * u + cth * sphi * v + cth * cphi * w
+    sq_cr = sphi * q + cphi * r
+    out[:, 3] = p + sq_cr * sth / cth
+    out[:, 4] = cphi * q - sphi * r
+    out[:, 5] = sq_cr / cth
+    if model.coriolis == "paper":
+        cnu = nu @ PAPER_C.T
+    else:
+        ab = nu @ model.M.T
+        a, b = ab[:, :3], ab[:, 3:]
+        lin, ang = nu[:, :3], nu[:, 3:]
+        cnu = np.concatenate([_cross(ang, a), _cross(lin, a) + _cross(ang, b)], axis=1)
+    force = tau - cnu - nu * model._d
+    if model.compensate_restoring:
+        wb, zgw = model._wb, model._zgw
+        force = force - np.stack([wb * sth, -wb * cth * sphi, -wb * cth * cphi,
+                                  zgw * cth * sphi, zgw * sth, np.zeros_like(sth)], axis=1)
+    if X.shape[1] > 12:
+        force = force + X[:, 12:18]
+        out[:, 12:] = 0.0            # random-walk disturbance: d_dot = 0 (+ process noise)
+    out[:, 6:12] = force @ model.Minv.T
+    return out
+
+
+def observer_propagate(model: NominalModel, X: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+    """One RK4 step of :func:`observer_derivative` for a batch of states."""
+    k1 = observer_derivative(model, X, tau)
+    k2 = observer_derivative(model, X + 0.5 * dt * k1, tau)
+    k3 = observer_derivative(model, X + 0.5 * dt * k2, tau)
+    k4 = observer_derivative(model, X + dt * k3, tau)
+    return X + dt / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+def coriolis_jacobian(model: NominalModel, nu) -> np.ndarray:
+    """d (C(nu) nu) / d nu, analytic (6 x 6).
+
+    With [a; b] = M nu: C nu = [w x a; v x a + w x b], so
+    d/dv = [S(w) M11; -S(a) + S(v) M11 + S(w) M21], d/dw = [-S(a) + S(w) M12; S(v) M12 - S(b) + S(w) M22].
+    """
+    nu = np.asarray(nu, dtype=float)
+    if model.coriolis == "paper":
+        return PAPER_C.copy()
+    M = model.M
+    a, b = M[:3] @ nu, M[3:] @ nu
+    Sv, Sw, Sa, Sb = skew(nu[:3]), skew(nu[3:]), skew(a), skew(b)
+    M11, M12, M21, M22 = M[:3, :3], M[:3, 3:], M[3:, :3], M[3:, 3:]
+    Jc = np.zeros((6, 6))
+    Jc[:3, :3] = Sw @ M11
+    Jc[3:, :3] = -Sa + Sv @ M11 + Sw @ M21
+    Jc[:3, 3:] = -Sa + Sw @ M12
+    Jc[3:, 3:] = Sv @ M12 - Sb + Sw @ M22
+    return Jc
+
+
+def observer_jacobian(model: NominalModel, x, n: int = 12) -> np.ndarray:
+    """A = d x_dot / d x of :func:`observer_derivative` at one state (analytic, n x n)."""
+    from .kinematics import euler_partials, jacobian
+    x = np.asarray(x, dtype=float)
+    eta, nu = x[:6], x[6:12]
+    phi, th, psi = eta[3:6]
+    dR_dphi, dR_dth, dR_dpsi, dT_dphi, dT_dth = euler_partials(phi, th, psi)
+    A = np.zeros((n, n))
+    lin, ang = nu[:3], nu[3:]
+    A[:3, 3] = dR_dphi @ lin
+    A[:3, 4] = dR_dth @ lin
+    A[:3, 5] = dR_dpsi @ lin
+    A[3:6, 3] = dT_dphi @ ang
+    A[3:6, 4] = dT_dth @ ang
+    A[:6, 6:12] = jacobian(eta)
+    Minv = model.Minv
+    if model.compensate_restoring:
+        wb, zgw = model._wb, model._zgw
+        cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+        dg_dphi = np.array([0.0, -wb * cth * cphi, wb * cth * sphi, zgw * cth * cphi, 0.0, 0.0])
+        dg_dth = np.array([wb * cth, wb * sth * sphi, wb * sth * cphi, -zgw * sth * sphi, zgw * cth, 0.0])
+        A[6:12, 3] = -Minv @ dg_dphi
+        A[6:12, 4] = -Minv @ dg_dth
+    A[6:12, 6:12] = -Minv @ (coriolis_jacobian(model, nu) + model.D)
+    if n > 12:
+        A[6:12, 12:18] = Minv
+    return A

@@ -8,6 +8,8 @@ MAVLink vehicle use directly. Inputs that add up (DESIGN §4):
   (``actuator_lag``, default 0.1 s; integrated exactly, so any lag is stable);
 * an external body wrench ``tau_ext`` (N, N m) and the seeded sea-state force.
 
+Sensor readings (``sensors.py``, DESIGN §6) are sampled at every communication point.
+
 Integration is classic fixed-step RK4 with ``substeps`` sub-steps per communication
 step; inputs are held over the step (zero-order hold). A step either completes or
 leaves the state exactly as it was (it raises before committing anything).
@@ -20,6 +22,7 @@ from ..params import Param, ParameterError, ParamSet, require_finite, vector_par
 from .disturbance import GaussMarkovDisturbance
 from .kinematics import COS_THETA_MIN, KinematicSingularityError, check_pitch
 from .npsauv import INPUT_LIMITS, NpsAuvModel
+from .sensors import SENSOR_PARAMETERS, SensorSuite
 
 PLANT_PARAMETERS = [
     *vector_params("eta0", 6, [0.0] * 6, ["m", "m", "m", "rad", "rad", "rad"],
@@ -49,6 +52,7 @@ PLANT_PARAMETERS = [
           lo=0.0, hi=100.0),
     Param("substeps", 1, "", "RK4 sub-steps per communication step", lo=1, hi=100000,
           kind="integer"),
+    *SENSOR_PARAMETERS,
 ]
 
 #: Parameters that only take effect at (re)initialization.
@@ -89,6 +93,8 @@ class Plant:
         self.tau_dist = [0.0] * 6
         self.t = 0.0
         self._nu_dot = None
+        self.sensors = SensorSuite(p)
+        self.sensors.sample(0.0, self.x)
 
     def set_parameter(self, name: str, value) -> None:
         """Set one parameter; fixed ones re-initialize the plant. Atomic on error."""
@@ -172,6 +178,7 @@ class Plant:
         self.x, self.act, self.tau_dist = x, list(act), list(tau_dist)
         self.t += dt
         self._nu_dot = None
+        self.sensors.sample(self.t, x)
 
     # ------------------------------------------------------------ outputs
     @property
@@ -202,7 +209,7 @@ class Plant:
         return {"t": self.t, "x": list(self.x), "act": list(self.act),
                 "commands": list(self.commands), "tau_ext": list(self.tau_ext),
                 "tau_dist": list(self.tau_dist), "params": self.params.as_dict(),
-                "disturbance": self.disturbance.get_state()}
+                "disturbance": self.disturbance.get_state(), "sensors": self.sensors.get_state()}
 
     def set_state(self, state: dict) -> None:
         values = state["params"]
@@ -215,4 +222,5 @@ class Plant:
         self.tau_ext = [float(v) for v in state["tau_ext"]]
         self.tau_dist = [float(v) for v in state["tau_dist"]]
         self.disturbance.set_state(state["disturbance"])
+        self.sensors.set_state(state["sensors"])
         self._nu_dot = None

@@ -64,6 +64,18 @@ def _cmd_feasibility(args) -> int:
     return 0
 
 
+def _cmd_study(args) -> int:
+    from .studies import run_study
+    summary = run_study(args.file, Path(args.out), scheduler=args.scheduler, workers=args.workers,
+                        fmu_dir=Path(args.fmus) if args.fmus else None)
+    print(f"{summary['cases']} cases ({summary['ran']} run, {summary['skipped']} already done, "
+          f"{summary['failed']} failed) on the {summary['backend']} in {summary['wall_s']:.1f} s")
+    print(f"table: {summary['table']}")
+    if summary["plot"]:
+        print(f"plots: {summary['plot']}")
+    return 0
+
+
 def _cmd_main(args) -> int:
     from .cosim.mainjob import run_main_job
     run_main_job(Path(args.out))
@@ -128,6 +140,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--band", type=float, default=0.05, help="settling band (weighted, 0.05)")
     p.add_argument("--json", action="store_true", help="print the full report as JSON")
     p.set_defaults(func=_cmd_feasibility)
+
+    p = sub.add_parser("study", help="run a study (variants x sweeps x seeds) of FMU co-simulations",
+                       description="Expand a study file into cases, run each as a full FMU "
+                                   "co-simulation on a local process pool or a Dask cluster, "
+                                   "and write results.csv (+ .parquet), results.jsonl and box plots.")
+    p.add_argument("file", help="study file (JSON)")
+    p.add_argument("--out", required=True, help="output directory (re-running resumes)")
+    p.add_argument("--scheduler", help="Dask scheduler address (default: local process pool)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: CPU count)")
+    p.add_argument("--fmus", help="directory with built FMUs (default: build into OUT/fmus)")
+    p.set_defaults(func=_cmd_study)
 
     try:  # the MAVLink side registers its own subcommands (bridge, vehicle, ...)
         from hil_bridge.cli import add_subcommands

@@ -15,7 +15,8 @@ happen only for sensors with a new sample; angle residuals are wrapped.
 
 The filters are filterpy's; the subclasses below only evaluate the process model for all
 sigma/cubature points in one batched call (the filters call it point by point), and let
-the measurement dimension change from update to update.
+the measurement dimension change from update to update. The UKF and CKF redraw their
+points from the prior (x, P) before an update, so that the filter's state is (x, P) alone.
 """
 from __future__ import annotations
 
@@ -126,9 +127,9 @@ class StateObserver:
         else:
             f = _BatchedCKF(n, 1, dt, hx=None, fx=None, residual_z=self._residual_z)
             f.propagate = propagate
-        f.x = np.asarray(x0, dtype=float).copy()
         f.P = np.diag(p0)
         self.filter = f
+        self.set_x(x0)
         self._angle_rows = ()
 
     # ---------------------------------------------------------------- model steps
@@ -179,6 +180,12 @@ class StateObserver:
         def hx(x):
             return np.asarray(x)[idx]
 
+        if self.kind in ("ukf", "ukf_dist"):
+            # Redraw the points from the prior (x, P): the update then depends on the filter's
+            # state alone (an exact FMU-state rollback, and no update before a first predict).
+            f.sigmas_f = f.points_fn.sigma_points(f.x, f.P)
+        elif self.kind == "ckf":
+            f.sigmas_f = spherical_radial_sigmas(f.x, f.P)
         if self.kind == "ekf":
             H = np.zeros((len(idx), self.n))
             H[np.arange(len(idx)), idx] = 1.0
@@ -199,6 +206,11 @@ class StateObserver:
     @property
     def x(self) -> np.ndarray:
         return np.asarray(self.filter.x, dtype=float).reshape(-1)
+
+    def set_x(self, x) -> None:
+        """Set the estimate in the filter's own layout (filterpy's CKF uses a column)."""
+        x = np.asarray(x, dtype=float).reshape(-1).copy()
+        self.filter.x = x.reshape(-1, 1) if self.kind == "ckf" else x
 
     @property
     def P(self) -> np.ndarray:
@@ -227,7 +239,7 @@ class StateObserver:
                 "nis": self.nis, "nis_dof": self.nis_dof, "updates": self.updates}
 
     def set_state(self, state: dict) -> None:
-        self.filter.x = np.array(state["x"], dtype=float)
+        self.set_x(state["x"])
         self.filter.P = np.array(state["P"], dtype=float)
         self.tau = np.array(state["tau"], dtype=float)
         self.nis, self.nis_dof, self.updates = state["nis"], state["nis_dof"], state["updates"]

@@ -212,7 +212,7 @@ class TrackingController:
                 x0[2] = fresh["depth"][0]
             if "att" in fresh:
                 x0[3:6] = fresh["att"]
-            obs.filter.x = x0
+            obs.set_x(x0)
             self._observer_started = True
         obs.update(fresh)
         return obs.eta.copy(), obs.nu.copy()

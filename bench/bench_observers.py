@@ -1,0 +1,84 @@
+"""Observer cost and study scaling (issue 4).
+
+* us per observer step (predict over 0.01 s + an update with attitude, gyro and depth, the
+  sensors due at most steps) for each filter, best of 5 x 2000 steps;
+* the 3-observer x 20-seed study of the paper scenario (bench/study_observers_20.json,
+  30 s each), wall time on 1 and on 2 local workers. Target: >= 1.8x speed-up.
+
+    python bench/bench_observers.py [--skip-study]
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def observer_costs():
+    from controller.observers import StateObserver
+    from controller.vehicle.nominal import NominalModel
+    from controller.vehicle.sensors import SENSORS
+
+    r = {name: list(spec[2]) for name, spec in SENSORS.items()}
+    q12 = np.array([1e-4] * 3 + [1e-6] * 3 + [0.5] * 3 + [0.05] * 3)
+    out = {}
+    for kind in ("ekf", "ukf", "ckf", "ukf_dist"):
+        n = 18 if kind == "ukf_dist" else 12
+        q = np.r_[q12, [1e5] * (n - 12)]
+        p0 = np.r_[[1.0] * 3, [0.01] * 3, [0.1] * 3, [0.01] * 3, [1e6] * (n - 12)]
+        x0 = np.r_[0, 0, 5, 0.05, 0.02, 0.3, 1.5, 0.1, 0.0, 0.01, 0.0, 0.02, [0.0] * (n - 12)]
+        obs = StateObserver(kind, NominalModel(), q, p0, r, x0)
+        tau = np.array([100.0, 50, 20, 5, 30, 40])
+        samples = {"att": [0.05, 0.02, 0.3], "rate": [0.01, 0.0, 0.02], "depth": [5.0]}
+        best = 1e9
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(2000):
+                obs.update(samples)
+                obs.predict(tau, 0.01)
+            best = min(best, (time.perf_counter() - t0) / 2000 * 1e6)
+        out[kind] = best
+    return out
+
+
+def study_scaling():
+    from controller.fmi.build import build_all
+    from controller.studies import run_study
+
+    study = Path(__file__).with_name("study_observers_20.json")
+    with tempfile.TemporaryDirectory() as tmp:
+        fmus = Path(tmp) / "fmus"
+        build_all(fmus)
+        walls = {}
+        for workers in (1, 2):
+            out = Path(tmp) / f"w{workers}"
+            summary = run_study(study, out, workers=workers, fmu_dir=fmus)
+            walls[workers] = summary["wall_s"]
+            cases, failed = summary["cases"], summary["failed"]
+            shutil.rmtree(out)
+    return walls, cases, failed
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--skip-study", action="store_true")
+    args = ap.parse_args(argv)
+    print("observer step (predict 0.01 s + update att/gyro/depth), best of 5 x 2000:")
+    for kind, us in observer_costs().items():
+        print(f"  {kind:9s} {us:8.1f} us/step")
+    if not args.skip_study:
+        walls, cases, failed = study_scaling()
+        print(f"study: {cases} cases (3 observers x 20 seeds, paper scenario 30 s), {failed} failed")
+        print(f"  1 worker : {walls[1]:7.1f} s")
+        print(f"  2 workers: {walls[2]:7.1f} s   speed-up {walls[1] / walls[2]:.2f}x (target >= 1.8x)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,333 @@
+"""Studies: variants x parameter sweeps x seeds, each case a full FMU co-simulation.
+
+``ptnsmc study FILE --out DIR [--scheduler ADDRESS]``. A study file (JSON)::
+
+    {
+      "name": "observers",
+      "scenario": "paper",                      # bundled name or path of a scenario file
+      "law": "ptnsmc",                          # which law of the scenario
+      "stop_time": 60.0,                        # optional override
+      "variants": {"ukf": {"controller": {"observer": "ukf"}}, ...},
+      "sweeps": {"plant.pos_noise": [0.2, 0.5]},   # cartesian product; vector names
+                                                   # broadcast to every element
+      "seeds": {"count": 20, "start": 0},          # or an explicit list
+      "seeded": ["plant.sensor_seed", "plant.disturbance_seed"],
+      "initial_error": {"position_m": 3.0, "angle_deg": 10.0}   # optional, seeded
+    }
+
+Every case has an id (a hash of its parameters); results go to ``results.jsonl`` as they
+arrive (a failed case is recorded with its error and the study goes on), and the tidy table
+``results.csv`` (and ``results.parquet`` when pyarrow is present) is written from it,
+sorted by case id. Re-running skips the cases already recorded. The table holds
+parameters and metrics only (no wall times), so the same study gives the same table on any
+back end: a local process pool (default) or Dask distributed (``--scheduler ADDRESS``;
+the FMUs travel with the tasks, so workers need no shared file system).
+"""
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .cosim.scenario import Scenario
+
+NEES_DOF = 12
+TABLE_METRICS = ("settling_time_s", "bound_s", "within_bound", "rmse_position_m", "chattering_index",
+                 "peak_speed_m_s", "final_e_norm", "est_rmse_position_m", "est_rmse_velocity_m_s",
+                 "nees_mean", "nees_in_band", "nis_mean")
+
+
+# ----------------------------------------------------------------------------- the FMUs
+@dataclass
+class FmuBundle:
+    """The two FMUs as bytes, materialized once per worker process in a local cache."""
+
+    plant: bytes
+    controller: bytes
+
+    @classmethod
+    def from_dir(cls, fmu_dir: Path) -> "FmuBundle":
+        fmu_dir = Path(fmu_dir)
+        return cls((fmu_dir / "NpsAuvPlant.fmu").read_bytes(),
+                   (fmu_dir / "PtnsmcController.fmu").read_bytes())
+
+    @property
+    def digest(self) -> str:
+        return hashlib.sha256(self.plant + self.controller).hexdigest()[:16]
+
+    def paths(self) -> tuple[Path, Path]:
+        root = Path(tempfile.gettempdir()) / "ptnsmc-study-fmus" / self.digest
+        plant, ctrl = root / "NpsAuvPlant.fmu", root / "PtnsmcController.fmu"
+        if not (plant.exists() and ctrl.exists()):
+            root.mkdir(parents=True, exist_ok=True)
+            for path, data in ((plant, self.plant), (ctrl, self.controller)):
+                tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                tmp.write_bytes(data)
+                tmp.replace(path)
+        return plant, ctrl
+
+
+# ----------------------------------------------------------------------------- cases
+def _set(target: dict, key: str, value, table_names) -> None:
+    """Set ``plant.name`` / ``controller.name`` in a case; vector names broadcast."""
+    if key in table_names:
+        target[key] = value
+        return
+    elements = [n for n in table_names if n.startswith(key + "[")]
+    if not elements:
+        raise ValueError(f"unknown parameter {key!r}")
+    values = value if isinstance(value, (list, tuple)) else [value] * len(elements)
+    for name, v in zip(sorted(elements, key=lambda n: int(n[len(key) + 1:-1])), values):
+        target[name] = v
+
+
+def case_id(case: dict) -> str:
+    blob = json.dumps({k: case[k] for k in ("variant", "seed", "sweep", "plant", "controller")},
+                      sort_keys=True, default=float)
+    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def expand(study: dict) -> list[dict]:
+    """All cases of a study, in a deterministic order."""
+    from .tracking import CONTROLLER_PARAMETERS
+    from .vehicle.plant import PLANT_PARAMETERS
+
+    names = {"plant": {p.name for p in PLANT_PARAMETERS},
+             "controller": {p.name for p in CONTROLLER_PARAMETERS}}
+    scenario = Scenario.load(study.get("scenario", "paper"))
+    law = study.get("law", next(iter(scenario.laws)))
+    if law not in scenario.laws:
+        raise ValueError(f"law {law!r} is not in scenario {scenario.name!r}")
+    base = {"plant": dict(scenario.plant), "controller": scenario.controller_params(law)}
+    seeds = study.get("seeds", [0])
+    if isinstance(seeds, dict):
+        seeds = list(range(int(seeds.get("start", 0)), int(seeds.get("start", 0)) + int(seeds["count"])))
+    sweeps = study.get("sweeps", {})
+    sweep_keys = sorted(sweeps)
+    variants = study.get("variants", {"base": {}})
+    init = study.get("initial_error")
+    cases = []
+    for vname, over in variants.items():
+        for combo in itertools.product(*[sweeps[k] for k in sweep_keys]):
+            for seed in seeds:
+                case = {"variant": vname, "seed": int(seed), "sweep": dict(zip(sweep_keys, combo)),
+                        "plant": copy.deepcopy(base["plant"]),
+                        "controller": copy.deepcopy(base["controller"]),
+                        "stop_time": float(study.get("stop_time", scenario.stop_time)),
+                        "step": float(study.get("step", scenario.step)),
+                        "band": scenario.settling_band, "scenario": scenario.name}
+                for part in ("plant", "controller"):
+                    for k, v in over.get(part, {}).items():
+                        _set(case[part], k, v, names[part])
+                for key, value in case["sweep"].items():
+                    part, name = key.split(".", 1)
+                    _set(case[part], name, value, names[part])
+                for key in study.get("seeded", []):
+                    part, name = key.split(".", 1)
+                    _set(case[part], name, int(seed), names[part])
+                if init:
+                    rng = np.random.default_rng(10_000 + int(seed))
+                    pos = rng.uniform(-1, 1, 3) * float(init.get("position_m", 0.0))
+                    ang = rng.uniform(-1, 1, 3) * math.radians(float(init.get("angle_deg", 0.0)))
+                    for i, off in enumerate(np.r_[pos, ang]):
+                        name = f"eta0[{i + 1}]"
+                        case["plant"][name] = float(case["plant"].get(name, 0.0)) + float(off)
+                case["id"] = case_id(case)
+                cases.append(case)
+    return cases
+
+
+# ----------------------------------------------------------------------------- one case
+def _observer_metrics(result, band_start) -> dict:
+    from scipy.stats import chi2
+
+    eta, nu = result.vector("eta"), result.vector("nu")
+    eta_hat, nu_hat = result.vector("eta_hat"), result.vector("nu_hat")
+    window = result.time >= band_start
+    pos_err = np.linalg.norm(eta[window, :3] - eta_hat[window, :3], axis=1)
+    vel_err = np.linalg.norm(nu[window, :3] - nu_hat[window, :3], axis=1)
+    out = {"est_rmse_position_m": float(np.sqrt(np.mean(pos_err ** 2))),
+           "est_rmse_velocity_m_s": float(np.sqrt(np.mean(vel_err ** 2)))}
+    nees = result["nees"][window]
+    if np.any(nees > 0):
+        lo, hi = chi2.ppf(0.025, NEES_DOF), chi2.ppf(0.975, NEES_DOF)
+        out["nees_mean"] = float(np.mean(nees))
+        out["nees_in_band"] = float(np.mean((nees >= lo) & (nees <= hi)))
+        nis = result["nis"][window]
+        out["nis_mean"] = float(np.mean(nis[nis > 0])) if np.any(nis > 0) else None
+    else:
+        out.update(nees_mean=None, nees_in_band=None, nis_mean=None)
+    return out
+
+
+def execute_case(case: dict, fmus: FmuBundle) -> dict:
+    """Run one case as a full FMU co-simulation; never raises (errors are recorded)."""
+    from .cosim.master import CoSimulation
+    from .cosim.metrics import run_metrics
+
+    t0 = time.perf_counter()
+    row = {"id": case["id"], "variant": case["variant"], "seed": case["seed"], **case["sweep"],
+           "error": None}
+    try:
+        plant, ctrl = fmus.paths()
+        result = CoSimulation(plant, ctrl, case["plant"], case["controller"], case["step"]).run(
+            case["stop_time"], progress=False)
+        c = case["controller"]
+        bound = c.get("T2", 10.0) + c.get("T_pre", 40.0) if c.get("law", "ptnsmc") == "ptnsmc" else None
+        m = run_metrics(result, case["band"], bound)
+        ts = m["settling_time_s"]
+        start = ts if ts is not None else case["stop_time"] / 2
+        m.update(_observer_metrics(result, start))
+        row.update({k: m.get(k) for k in TABLE_METRICS})
+    except Exception as exc:  # recorded, the study goes on
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    row["_wall_s"] = time.perf_counter() - t0
+    return row
+
+
+# ----------------------------------------------------------------------------- the study
+def _load_done(path: Path) -> dict:
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                done[row["id"]] = row
+    return done
+
+
+def _progress(total):
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, unit="case", desc="study", leave=False, disable=total < 2)
+
+
+def run_study(study_file, out: Path, scheduler: str | None = None, workers: int | None = None,
+              fmu_dir: Path | None = None, client=None) -> dict:
+    """Run (or resume) a study; returns a summary with the table path and counts."""
+    from .fmi.build import build_all
+
+    study = json.loads(Path(study_file).read_text()) if not isinstance(study_file, dict) else study_file
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = expand(study)
+    if fmu_dir is None:
+        fmu_dir = out / "fmus"
+        if not ((fmu_dir / "NpsAuvPlant.fmu").exists() and (fmu_dir / "PtnsmcController.fmu").exists()):
+            build_all(fmu_dir)
+    bundle = FmuBundle.from_dir(fmu_dir)
+    log = out / "results.jsonl"
+    done = _load_done(log)
+    todo = [c for c in cases if c["id"] not in done]
+    bar = _progress(len(todo))
+    t0 = time.perf_counter()
+    with open(log, "a") as fh:
+        def record(row):
+            fh.write(json.dumps(row, default=float) + "\n")
+            fh.flush()
+            done[row["id"]] = row
+            if bar is not None:
+                bar.update(1)
+
+        if todo and (scheduler or client is not None):
+            _run_dask(todo, bundle, record, scheduler, client)
+        elif todo:
+            n = workers or os.cpu_count() or 1
+            if n == 1:
+                for case in todo:
+                    record(execute_case(case, bundle))
+            else:
+                with ProcessPoolExecutor(max_workers=n) as pool:
+                    futures = [pool.submit(execute_case, case, bundle) for case in todo]
+                    for fut in as_completed(futures):
+                        record(fut.result())
+    if bar is not None:
+        bar.close()
+    wall = time.perf_counter() - t0
+    rows = [done[c["id"]] for c in cases]
+    table = write_table(rows, out)
+    plots = box_plots(rows, out / "study.png")
+    summary = {"study": study.get("name", Path(str(study_file)).stem), "cases": len(cases),
+               "ran": len(todo), "skipped": len(cases) - len(todo),
+               "failed": sum(1 for r in rows if r["error"]), "wall_s": wall, "table": str(table),
+               "plot": plots, "backend": "dask" if (scheduler or client is not None) else "process pool"}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _run_dask(todo, bundle, record, scheduler, client):
+    from distributed import Client, as_completed as dask_completed
+    own = client is None
+    client = client or Client(scheduler)
+    try:
+        shared = client.scatter(bundle, broadcast=True)
+        futures = [client.submit(execute_case, case, shared, key=f"ptnsmc-case-{case['id']}",
+                                 pure=False) for case in todo]
+        for fut in dask_completed(futures):
+            record(fut.result())
+    finally:
+        if own:
+            client.close()
+
+
+def write_table(rows: list[dict], out: Path) -> Path:
+    """The tidy table (CSV, and Parquet if pyarrow is installed), sorted by case id."""
+    rows = sorted(rows, key=lambda r: r["id"])
+    columns = []
+    for r in rows:
+        for k in r:
+            if not k.startswith("_") and k not in columns:
+                columns.append(k)
+    path = Path(out) / "results.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=columns)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        data = {k: [r.get(k) for r in rows] for k in columns}
+        pq.write_table(pa.table(data), Path(out) / "results.parquet")
+    except ImportError:
+        pass
+    return path
+
+
+def box_plots(rows: list[dict], path: Path) -> str | None:
+    """Box plots of tracking RMSE, settling time and NEES per variant."""
+    ok = [r for r in rows if not r["error"]]
+    if not ok:
+        return None
+    from .cosim.plots import _pyplot
+    plt = _pyplot()
+    variants = sorted({r["variant"] for r in ok})
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    for ax, key, label in zip(axes, ("rmse_position_m", "settling_time_s", "nees_mean"),
+                              ("tracking RMSE after settling (m)", "settling time (s)", "mean NEES")):
+        data = [[r[key] for r in ok if r["variant"] == v and r.get(key) is not None] for v in variants]
+        keep = [(v, d) for v, d in zip(variants, data) if d]
+        if keep:
+            ax.boxplot([d for _, d in keep])
+            ax.set_xticks(range(1, len(keep) + 1), [v for v, _ in keep])
+        if key == "nees_mean":
+            ax.axhline(NEES_DOF, color="grey", ls="--", lw=0.8)
+        ax.set_title(label)
+        ax.grid(True, alpha=0.4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path)

@@ -79,6 +79,12 @@ class NpsAuvPlant(_slave.GuardedSlave):
             self.add_real(f"{name}_count", "output", lambda n=name: plant.sensors.counts[n], None,
                           "1", f"{what}: number of samples taken (a change marks a new sample)")
         self.enable_output_snapshot(self.all_outputs)
+        self.enable_input_bulk(self.set_all_inputs)
+
+    def set_all_inputs(self, values):
+        """All inputs in declaration order: the six actuator commands, then tau_ext."""
+        self.plant.set_commands(values[0:6])
+        self.plant.set_tau_ext(values[6:12])
 
     def all_outputs(self):
         """All outputs in declaration order (see __init__), for a master that records everything."""

@@ -112,6 +112,18 @@ class PtnsmcController(_slave.GuardedSlave):
         self.add_real("nees", "output", lambda: out.out["nees"], None, "1",
                       "NEES of the estimate against the eta/nu inputs (diagnostic when they are true)")
         self.enable_output_snapshot(self.all_outputs)
+        self.enable_input_bulk(self.set_all_inputs)
+
+    def set_all_inputs(self, values):
+        """All inputs in declaration order: eta, nu, then per sensor its readings and counter."""
+        self.eta = list(values[0:6])
+        self.nu = list(values[6:12])
+        k = 12
+        for name, reading in self.meas.items():
+            n = len(reading)
+            self.meas[name] = list(values[k:k + n])
+            self.counts[name] = values[k + n]
+            k += n + 1
 
     def all_outputs(self):
         """All outputs in declaration order (see __init__), for a master that records everything."""

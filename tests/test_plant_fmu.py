@@ -206,3 +206,30 @@ def test_output_snapshot_equals_individual_getters(plant_fmu, controller_fmu):
             one_by_one = [slave.get([n])[0] for n in outputs]
             assert together == one_by_one
         slave.close()
+
+
+def test_bulk_input_path_equals_per_variable_path(plant_fmu, controller_fmu):
+    """Setting every input in one call (what a master does) equals setting them one by one,
+    and a NaN among them is still refused by name."""
+    rng = np.random.default_rng(2)
+    for path, start in ((plant_fmu, START), (controller_fmu, {"observer": "ekf", "k": 0.5})):
+        a, b = LoggedSlave(path, "a", start_values=start), LoggedSlave(path, "b", start_values=start)
+        inputs = [v.name for v in a.md.modelVariables if v.causality == "input"]
+        outputs = [v.name for v in a.md.modelVariables if v.causality == "output"]
+        for k in range(4):
+            values = [float(x) for x in rng.normal(size=len(inputs)) * 0.1]
+            if "pos_count" in inputs:
+                values[inputs.index("pos_count")] = float(k + 1)
+            a.fmu.setReal([a.vr[n] for n in inputs], values)
+            for n, v in zip(inputs, values):
+                b.set(n, v)
+            a.fmu.doStep(k * 0.05, 0.05)
+            b.fmu.doStep(k * 0.05, 0.05)
+            assert a.get(outputs) == b.get(outputs)
+        bad = list(values)
+        bad[3] = math.nan
+        with pytest.raises(FMICallException, match="status 3"):
+            a.fmu.setReal([a.vr[n] for n in inputs], bad)
+        assert f"{inputs[3]} must be finite" in a.messages[-1][1]
+        a.close()
+        b.close()

@@ -69,6 +69,8 @@ class GuardedSlave(Fmi2Slave):
         self._get_plans = {}   # tuple of value references -> prepared getters
         self._all_outputs = None   # value references of every output, in declaration order
         self._snapshot = None      # callable giving all their values at once
+        self._all_inputs = None    # value references of every input, in declaration order
+        self._bulk_set = None      # callable taking all their values at once
         self.error_count = 0
 
     # ------------------------------------------------------------- declaring
@@ -182,6 +184,14 @@ class GuardedSlave(Fmi2Slave):
                     self.report(f"set {name}: {type(exc).__name__}: {exc}")
 
     def set_real(self, vrs, values):
+        if self._bulk_set is not None and tuple(vrs) == self._all_inputs and not any(
+                v - v != 0.0 for v in values):          # all finite (NaN/inf fail v - v == 0)
+            try:
+                self._bulk_set(values)
+                return
+            except Exception as exc:
+                self.report(f"setReal: {type(exc).__name__}: {exc}")
+                return
         self._set_values(vrs, values, "real")
 
     def set_integer(self, vrs, values):
@@ -202,6 +212,17 @@ class GuardedSlave(Fmi2Slave):
         self._all_outputs = tuple(vr for vr, v in self.vars.items()
                                   if v.causality == Fmi2Causality.output)
         self._snapshot = snapshot
+
+    def enable_input_bulk(self, bulk_setter) -> None:
+        """Serve a request that sets every input (a master feeding everything) with one call.
+
+        ``bulk_setter(values)`` receives all inputs in declaration order, already checked
+        finite; any other request, or a non-finite value, takes the per-variable path (which
+        names the offending variable).
+        """
+        self._all_inputs = tuple(vr for vr, v in self.vars.items()
+                                 if v.causality == Fmi2Causality.input)
+        self._bulk_set = bulk_setter
 
     def get_real(self, vrs):
         key = tuple(vrs)

@@ -13,25 +13,14 @@ from pythonfmu import DefaultExperiment
 LIBRARY = "controller"
 importlib.import_module(LIBRARY)._adopt_bundle(os.path.join(os.path.dirname(__file__), LIBRARY))
 _plant = importlib.import_module(LIBRARY + ".vehicle.plant")
-_npsauv = importlib.import_module(LIBRARY + ".vehicle.npsauv")
 _slave = importlib.import_module(LIBRARY + ".fmi.slave")
 _sensors = importlib.import_module(LIBRARY + ".vehicle.sensors")
 _lib = importlib.import_module(LIBRARY)
 
-ETA_UNITS = ("m", "m", "m", "rad", "rad", "rad")
-NU_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
-NU_DOT_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2", "rad/s2")
-WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
-ETA_NAMES = ("x (north)", "y (east)", "z (down)", "roll phi", "pitch theta", "yaw psi")
-NU_NAMES = ("surge u", "sway v", "heave w", "roll rate p", "pitch rate q", "yaw rate r")
-WRENCH_NAMES = ("surge force X", "sway force Y", "heave force Z", "roll moment K",
-                "pitch moment M", "yaw moment N")
-INPUTS = (("delta_r", "rad", "Rudder command (top and bottom stern rudders), saturated at +-20 deg"),
-          ("delta_s", "rad", "Stern-plane command (port and starboard), saturated at +-20 deg"),
-          ("delta_b", "rad", "Bow-plane command (top and bottom), saturated at +-20 deg"),
-          ("delta_bp", "rad", "Port bow-plane command, saturated at +-20 deg"),
-          ("delta_bs", "rad", "Starboard bow-plane command, saturated at +-20 deg"),
-          ("n_rpm", "rpm", "Propeller speed command, saturated at +-1500 rpm"))
+_names = importlib.import_module(LIBRARY + ".fmi.names")
+ETA_UNITS, NU_UNITS, NU_DOT_UNITS = _names.ETA_UNITS, _names.NU_UNITS, _names.NU_DOT_UNITS
+WRENCH_UNITS, ETA_NAMES, NU_NAMES = _names.WRENCH_UNITS, _names.ETA_NAMES, _names.NU_NAMES
+WRENCH_NAMES, INPUTS = _names.WRENCH_NAMES, _names.ACTUATORS
 
 
 class NpsAuvPlant(_slave.GuardedSlave):

@@ -19,12 +19,10 @@ _slave = importlib.import_module(LIBRARY + ".fmi.slave")
 _sensors = importlib.import_module(LIBRARY + ".vehicle.sensors")
 _lib = importlib.import_module(LIBRARY)
 
-ETA_UNITS = ("m", "m", "m", "rad", "rad", "rad")
-NU_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
-WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
-ACTUATORS = (("delta_r", "rad"), ("delta_s", "rad"), ("delta_b", "rad"),
-             ("delta_bp", "rad"), ("delta_bs", "rad"), ("n_rpm", "rpm"))
-AXES = ("surge X", "sway Y", "heave Z", "roll K", "pitch M", "yaw N")
+_names = importlib.import_module(LIBRARY + ".fmi.names")
+ETA_UNITS, NU_UNITS, WRENCH_UNITS = _names.ETA_UNITS, _names.NU_UNITS, _names.WRENCH_UNITS
+ACTUATORS = tuple((name, unit) for name, unit, _ in _names.ACTUATORS)
+AXES = _names.WRENCH_NAMES
 
 
 class PtnsmcController(_slave.GuardedSlave):

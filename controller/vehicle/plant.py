@@ -93,6 +93,8 @@ class Plant:
         self.tau_dist = [0.0] * 6
         self.t = 0.0
         self._nu_dot = None
+        self._extra_prev = [0.0] * 6    # body force held over the last step (state)
+        self._base = None               # derivative at (x, act) with _extra_prev (derived)
         self.sensors = SensorSuite(p)
         self.sensors.sample(0.0, self.x)
 
@@ -151,6 +153,7 @@ class Plant:
         f = self.model.derivative
         x, act = self.x, self.act
         hh, h6 = 0.5 * h, h / 6.0
+        first = True
         if lag > 0.0:
             e_half, e_full = math.exp(-0.5 * h / lag), math.exp(-h / lag)
         try:
@@ -160,7 +163,10 @@ class Plant:
                     a_end = [c + (a - c) * e_full for a, c in zip(act, cmd)]
                 else:
                     act = a_half = a_end = cmd
-                k1 = f(x, act, cur, extra)
+                # The first stage reuses the derivative computed at the end of the last step
+                # (exact: the body force enters linearly, see _derivative_at_start).
+                k1 = self._derivative_at_start(act, cur, extra) if first else f(x, act, cur, extra)
+                first = False
                 k2 = f([xi + hh * ki for xi, ki in zip(x, k1)], a_half, cur, extra)
                 k3 = f([xi + hh * ki for xi, ki in zip(x, k2)], a_half, cur, extra)
                 k4 = f([xi + h * ki for xi, ki in zip(x, k3)], a_end, cur, extra)
@@ -175,10 +181,39 @@ class Plant:
             if dist_state is not None:
                 dist.set_state(dist_state)
             raise
-        self.x, self.act, self.tau_dist = x, list(act), list(tau_dist)
+        act = list(act)
+        end = f(x, act, cur, extra)    # also the output nu_dot and the next step's first stage
+        self.x, self.act, self.tau_dist = x, act, list(tau_dist)
         self.t += dt
+        self._extra_prev = extra
+        self._base = (end, cur, tuple(act), x)
         self._nu_dot = None
         self.sensors.sample(self.t, x)
+
+    def _base_derivative(self, act, cur) -> list:
+        """x_dot at the present state with the body force held over the last step."""
+        b = self._base
+        if b is not None and b[3] is self.x and b[1] == cur and b[2] == tuple(act):
+            return b[0]
+        d = self.model.derivative(self.x, act, cur, self._extra_prev)
+        self._base = (d, cur, tuple(act), self.x)
+        return d
+
+    def _derivative_at_start(self, act, cur, extra) -> list:
+        """x_dot at the present state under the body force ``extra``.
+
+        The body force enters nu_dot = M^-1 (F(x) + extra) linearly and not eta_dot, so this is
+        the base derivative shifted by M^-1 (extra - extra_prev): one 6 x 6 product instead
+        of a force evaluation. Always computed this way, so the result depends on the state
+        alone (an exact rollback reproduces it bit for bit).
+        """
+        d = self._base_derivative(act, cur)
+        prev = self._extra_prev
+        if extra == prev:
+            return d
+        delta = [a - b for a, b in zip(extra, prev)]
+        m = self.model._Minv_flat
+        return [d[i] + sum(m[6 * i + j] * delta[j] for j in range(6)) for i in range(6)] + d[6:]
 
     # ------------------------------------------------------------ outputs
     @property
@@ -200,7 +235,7 @@ class Plant:
         """True body acceleration at the present state under the held inputs (lazy)."""
         if self._nu_dot is None:
             extra = [a + b for a, b in zip(self.tau_ext, self.tau_dist)]
-            self._nu_dot = self.model.derivative(self.x, self.act, self.current_ned(), extra)[0:6]
+            self._nu_dot = self._derivative_at_start(self.act, self.current_ned(), extra)[0:6]
         return self._nu_dot
 
     # ------------------------------------------------------------ state
@@ -209,7 +244,8 @@ class Plant:
         return {"t": self.t, "x": list(self.x), "act": list(self.act),
                 "commands": list(self.commands), "tau_ext": list(self.tau_ext),
                 "tau_dist": list(self.tau_dist), "params": self.params.as_dict(),
-                "disturbance": self.disturbance.get_state(), "sensors": self.sensors.get_state()}
+                "disturbance": self.disturbance.get_state(), "sensors": self.sensors.get_state(),
+                "extra_prev": list(self._extra_prev)}
 
     def set_state(self, state: dict) -> None:
         values = state["params"]
@@ -223,4 +259,6 @@ class Plant:
         self.tau_dist = [float(v) for v in state["tau_dist"]]
         self.disturbance.set_state(state["disturbance"])
         self.sensors.set_state(state["sensors"])
+        self._extra_prev = [float(v) for v in state["extra_prev"]]
+        self._base = None
         self._nu_dot = None

@@ -342,10 +342,3 @@ class TrackingController:
             self.observer.set_state(state["observer"])
         self._counts = {k: int(v) for k, v in state["counts"].items()}
         self._observer_started = bool(state["observer_started"])
-
-
-def settling_bound(params: dict) -> float:
-    """T2 + T for a parameter dict (defaults filled in)."""
-    ps = ParamSet(CONTROLLER_PARAMETERS, params)
-    return ps["T2"] + ps["T_pre"]
-

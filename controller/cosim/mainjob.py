@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 
@@ -34,10 +33,3 @@ def run_main_job(out: Path) -> dict:
             fh.write(summary_table(overview[name]) + "\n")
     print(f"wrote {out / 'summary.json'}, {out / 'summary.md'} and the figures under {out}")
     return overview
-
-
-def copy_readme_figures(results: Path, docs: Path) -> None:
-    """Copy the figures the README shows into docs/figures (for the repository)."""
-    docs.mkdir(parents=True, exist_ok=True)
-    for png in (Path(results) / "paper" / "figures").glob("*.png"):
-        shutil.copy2(png, docs / png.name)

@@ -134,7 +134,6 @@ def run_libcosim(osp_file: Path, stop_time: float, step: float, record: list[tup
     """
     import logging
 
-    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
@@ -170,5 +169,4 @@ def run_libcosim(osp_file: Path, stop_time: float, step: float, record: list[tup
     for k in range(2, n_steps + 1):
         execution.step(1)
         sample(k * step)
-    _ = CosimVariableType
     return out

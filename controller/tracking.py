@@ -29,6 +29,9 @@ from .vehicle.sensors import SENSORS
 
 #: Normalization of the body velocity in the network input.
 NU_SCALE = np.array([2.0, 1.0, 1.0, 0.5, 0.5, 0.5])
+# Shared read-only zero outputs (never mutated: outputs are replaced, not edited).
+_ZEROS6 = [0.0] * 6
+_ZEROS12 = [0.0] * 12
 LAWS = ("ptnsmc", "ftsmc", "lqr")
 
 CONTROLLER_PARAMETERS = [
@@ -126,6 +129,9 @@ class TrackingController:
         self.nominal = NominalModel(p["coriolis"], p["restoring"] == "compensate")
         self.Lam = np.array(p.vector("Lambda", 6))
         self._lam_scale = self.Lam[:, None] / self.Lam[None, :] ** 2   # Lambda_i / Lambda_j^2
+        self._inv_lam = 1.0 / self.Lam
+        self._inv_nu_scale = 1.0 / NU_SCALE
+        self._z = np.empty(12)                                           # network input buffer
         law = p["law"]
         try:
             if law == "ptnsmc":
@@ -242,9 +248,12 @@ class TrackingController:
             J, Jinv, Jdnu = jacobian_terms(eta, nu)
             e, edot = self.errors(eta, nu, eta_d, deta_d, J)
             v, s = self.law.command(e, edot)
-            acc = ddeta_d - Jdnu + v / self.Lam
+            acc = ddeta_d - Jdnu + v * self._inv_lam
             if self.network is not None:
-                h = self.network.features(np.concatenate([nu / NU_SCALE, np.tanh(e)]))
+                z = self._z
+                np.multiply(nu, self._inv_nu_scale, out=z[:6])
+                np.tanh(e, out=z[6:])
+                h = self.network.features(z)
                 tau_d_hat = self.network.output(h)
             if self.observer is not None and self.params["nn_prior"] == "observer":
                 tau_d_hat = tau_d_hat + self.observer.disturbance
@@ -279,8 +288,9 @@ class TrackingController:
             # its largest eigenvalue 1 / (1 - |sin theta|) sets the network's loop gain.
             loop_gain = 1.0 / (1.0 - abs(math.sin(float(eta[4]))))
             self.network.update(h, s, A, dt, loop_gain)
-        zero = [0.0] * 6
+        zero = _ZEROS6
         self.t = t
+        out_eta, out_nu = eta.tolist(), nu.tolist()
         self.out = {
             "tau": tau.tolist(), "alloc": ui.tolist(), "tau_achieved": achieved.tolist(),
             "commands": ui.tolist() if fins else zero, "tau_ext": zero if fins else tau.tolist(),
@@ -302,8 +312,9 @@ class TrackingController:
                             nis=obs.nis if math.isfinite(obs.nis) else 0.0,
                             nees=obs.nees(eta_true, nu_true))
         else:
-            self.out.update(eta_hat=eta.tolist(), nu_hat=nu.tolist(), P_diag=[0.0] * 12,
-                            dist_hat=[0.0] * 6, nis=0.0, nees=0.0)
+            out = self.out
+            out["eta_hat"], out["nu_hat"] = out_eta, out_nu
+            out["P_diag"], out["dist_hat"], out["nis"], out["nees"] = _ZEROS12, _ZEROS6, 0.0, 0.0
         return self.out
 
     def _lqr(self, eta, nu, eta_d, deta_d, ddeta_d):

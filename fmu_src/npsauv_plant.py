@@ -72,8 +72,7 @@ class NpsAuvPlant(_slave.GuardedSlave):
 
     def set_all_inputs(self, values):
         """All inputs in declaration order: the six actuator commands, then tau_ext."""
-        self.plant.set_commands(values[0:6])
-        self.plant.set_tau_ext(values[6:12])
+        self.plant.set_inputs(values[0:6], values[6:12])
 
     def all_outputs(self):
         """All outputs in declaration order (see __init__), for a master that records everything."""

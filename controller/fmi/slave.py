@@ -184,8 +184,8 @@ class GuardedSlave(Fmi2Slave):
                     self.report(f"set {name}: {type(exc).__name__}: {exc}")
 
     def set_real(self, vrs, values):
-        if self._bulk_set is not None and tuple(vrs) == self._all_inputs and not any(
-                v - v != 0.0 for v in values):          # all finite (NaN/inf fail v - v == 0)
+        if self._bulk_set is not None and tuple(vrs) == self._all_inputs and math.isfinite(
+                sum(values)):                    # any NaN or inf makes the sum non-finite
             try:
                 self._bulk_set(values)
                 return

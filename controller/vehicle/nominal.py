@@ -104,7 +104,18 @@ class NominalModel:
     def bias(self, eta, nu) -> np.ndarray:
         """C(nu) nu + D nu + g(eta): the nominal force the law cancels."""
         nu = np.asarray(nu, dtype=float)
-        return self.coriolis_force(nu) + self._d * nu + self.g(eta)
+        out = self.coriolis_force(nu) + self._d * nu
+        if self.compensate_restoring:
+            phi, theta = float(eta[3]), float(eta[4])
+            cth, sth = math.cos(theta), math.sin(theta)
+            cphi, sphi = math.cos(phi), math.sin(phi)
+            wb, zgw = self._wb, self._zgw
+            out[0] += wb * sth
+            out[1] -= wb * cth * sphi
+            out[2] -= wb * cth * cphi
+            out[3] += zgw * cth * sphi
+            out[4] += zgw * sth
+        return out
 
     def lumped_disturbance(self, eta, nu, nu_dot, tau) -> np.ndarray:
         """tau_d = M nu_dot + C nu + D nu + g - tau: what the nominal model misses (DESIGN §9)."""

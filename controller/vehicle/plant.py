@@ -122,6 +122,15 @@ class Plant:
         self.tau_ext = require_finite("tau_ext", tau)
         self._nu_dot = None
 
+    def set_inputs(self, commands, tau_ext) -> None:
+        """All twelve inputs at once (a master's path); NaN/inf rejected before any is stored."""
+        commands, tau_ext = [float(v) for v in commands], [float(v) for v in tau_ext]
+        if not math.isfinite(sum(commands) + sum(tau_ext)):
+            self.set_commands(commands)          # names the offending element
+            self.set_tau_ext(tau_ext)
+        self.commands, self.tau_ext = commands, tau_ext
+        self._nu_dot = None
+
     def set_input(self, kind: str, index: int, value: float) -> None:
         """Set one element of ``commands`` or ``tau_ext`` (0-based); NaN/inf rejected."""
         x = float(value)
@@ -211,9 +220,10 @@ class Plant:
         prev = self._extra_prev
         if extra == prev:
             return d
-        delta = [a - b for a, b in zip(extra, prev)]
+        e0, e1, e2, e3, e4, e5 = [a - b for a, b in zip(extra, prev)]
         m = self.model._Minv_flat
-        return [d[i] + sum(m[6 * i + j] * delta[j] for j in range(6)) for i in range(6)] + d[6:]
+        return [d[i] + m[k] * e0 + m[k + 1] * e1 + m[k + 2] * e2 + m[k + 3] * e3 + m[k + 4] * e4
+                + m[k + 5] * e5 for i, k in ((0, 0), (1, 6), (2, 12), (3, 18), (4, 24), (5, 30))] + d[6:]
 
     # ------------------------------------------------------------ outputs
     @property

@@ -10,7 +10,7 @@ consecutive ticks from the nominal period) and from its process CPU time over th
 
 Target: p99 period error < 2 ms at 50 Hz with no missed deadline.
 
-    python bench/bench_bridge.py [--duration 60] [--rates 50 200] [--json out.json]
+    python bench/bench_bridge.py [--duration 60] [--rates 50 200] [--rt-priority 50] [--json out.json]
 """
 from __future__ import annotations
 
@@ -63,8 +63,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rates", type=float, nargs="+", default=[50.0, 200.0])
     ap.add_argument("--json", help="also write the figures to this JSON file")
     ap.add_argument("--out", help="directory for the run logs (default: a temporary one)")
-    ap.add_argument("--rt-priority", type=int, default=50,
-                    help="also run each rate with the bridge at this SCHED_FIFO priority (0: skip)")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="also run each rate with the bridge at this SCHED_FIFO priority "
+                         "(Linux, needs CAP_SYS_NICE; 0: skip, the default)")
     args = ap.parse_args(argv)
 
     from controller.fmi.build import build_all

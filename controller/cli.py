@@ -152,11 +152,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmus", help="directory with built FMUs (default: build into OUT/fmus)")
     p.set_defaults(func=_cmd_study)
 
-    try:  # the MAVLink side registers its own subcommands (bridge, vehicle, ...)
+    # The MAVLink side registers its own subcommands (bridge, vehicle). Only its absence is
+    # tolerated; an error inside it must surface.
+    try:
         from hil_bridge.cli import add_subcommands
-    except ImportError:
-        add_subcommands = None
-    if add_subcommands is not None:
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("hil_bridge", "hil_bridge.cli"):
+            raise
+    else:
         add_subcommands(sub)
 
     p = sub.add_parser("main", help="the main job: build the FMUs, run the studies, write figures",

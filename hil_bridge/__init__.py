@@ -22,7 +22,14 @@ Modules, one concept each:
 * :mod:`~hil_bridge.bridge` -- the bridge (``ptnsmc bridge``);
 * :mod:`~hil_bridge.vehicle` -- the MAVLink vehicle (``ptnsmc vehicle``);
 * :mod:`~hil_bridge.thrusters` -- ArduSub's vectored frame: thruster PWM -> body wrench;
-* :mod:`~hil_bridge.json_physics` -- ArduPilot SITL JSON physics (``ptnsmc vehicle --sitl-json``).
+* :mod:`~hil_bridge.json_physics` -- ArduPilot SITL JSON physics (``ptnsmc vehicle --sitl-json``);
+* :mod:`~hil_bridge.defaults` -- shared defaults (wrench axes, full-scale wrench);
+* :mod:`~hil_bridge.testing` -- loopback helpers (vehicle process, MAVProxy router, fuzz);
+* :mod:`~hil_bridge.cli` -- ``ptnsmc bridge`` and ``ptnsmc vehicle``.
+
+All calls into FMUs made here are serialized by one process-wide lock
+(:data:`hil_bridge.fmu_host.FMU_LOCK`): pythonfmu FMUs stepped concurrently from two
+threads of one process corrupt the heap.
 """
 from __future__ import annotations
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.cosim.master import FMU_LOCK as _MASTER_FMU_LOCK
 from controller.cosim.master import CosimError, FmuInstance, RealPort
 
 ETA = [f"eta[{i}]" for i in range(1, 7)]
@@ -27,6 +28,10 @@ CONTROLLER_OUTPUTS = TAU + ETA_REF + ["e_norm", "s_norm", "saturated"]
 PLANT_OUTPUTS = ETA + NU + NU_DOT
 
 __all__ = ["ControllerHost", "PlantHost", "default_fmu", "CosimError"]
+
+#: The process-wide FMU lock of the co-simulation master (see its comment): every call
+#: into an FMU made through this module holds it.
+FMU_LOCK = _MASTER_FMU_LOCK
 
 
 def default_fmu(model_identifier: str) -> Path:
@@ -79,17 +84,18 @@ class ControllerHost:
         if actuation != "wrench":
             raise ValueError("the MAVLink profiles command a body wrench: the controller needs "
                              f"actuation = 'wrench', got {actuation!r}")
-        self.inst = FmuInstance(self.path, "controller")
-        try:
-            missing = [n for n in ETA + NU + CONTROLLER_OUTPUTS if n not in self.inst.vr]
-            if missing:
-                raise CosimError(f"{self.path.name} lacks the variables {', '.join(missing)}")
-            self.inst.initialize(start_time, self.params)
-            self.inputs = RealPort(self.inst, ETA + NU)
-            self.outputs = RealPort(self.inst, CONTROLLER_OUTPUTS)
-        except Exception:
-            self.inst.fmu.freeInstance()
-            raise
+        with FMU_LOCK:
+            self.inst = FmuInstance(self.path, "controller")
+            try:
+                missing = [n for n in ETA + NU + CONTROLLER_OUTPUTS if n not in self.inst.vr]
+                if missing:
+                    raise CosimError(f"{self.path.name} lacks the variables {', '.join(missing)}")
+                self.inst.initialize(start_time, self.params)
+                self.inputs = RealPort(self.inst, ETA + NU)
+                self.outputs = RealPort(self.inst, CONTROLLER_OUTPUTS)
+            except Exception:
+                self.inst.fmu.freeInstance()
+                raise
         self._closed = False
 
     def step(self, t: float, h: float, eta, nu) -> np.ndarray:
@@ -100,9 +106,10 @@ class ControllerHost:
         v = self.inputs.values
         v[:6] = eta
         v[6:] = nu
-        self.inputs.put()
-        self.inst.do_step(t, h)
-        return self.outputs.get()
+        with FMU_LOCK:
+            self.inputs.put()
+            self.inst.do_step(t, h)
+            return self.outputs.get()
 
     @staticmethod
     def tau(out: np.ndarray) -> np.ndarray:
@@ -115,7 +122,8 @@ class ControllerHost:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self.inst.close()
+            with FMU_LOCK:
+                self.inst.close()
 
 
 class PlantHost:
@@ -136,19 +144,20 @@ class PlantHost:
         self._open()
 
     def _open(self):
-        self.inst = FmuInstance(self.path, "plant")
-        try:
-            self.inst.initialize(self.start_time, self.params)
-            self.wrench_in = RealPort(self.inst, TAU_EXT)
-            self.state_out = RealPort(self.inst, PLANT_OUTPUTS)
-        except Exception:
-            self.inst.fmu.freeInstance()
-            raise
-        self.t = self.start_time
-        self._closed = False
-        self.wrench_in.values[:] = 0.0
-        self.wrench_in.put()
-        self.y = self.state_out.get().copy()
+        with FMU_LOCK:
+            self.inst = FmuInstance(self.path, "plant")
+            try:
+                self.inst.initialize(self.start_time, self.params)
+                self.wrench_in = RealPort(self.inst, TAU_EXT)
+                self.state_out = RealPort(self.inst, PLANT_OUTPUTS)
+            except Exception:
+                self.inst.fmu.freeInstance()
+                raise
+            self.t = self.start_time
+            self._closed = False
+            self.wrench_in.values[:] = 0.0
+            self.wrench_in.put()
+            self.y = self.state_out.get().copy()
 
     def reset(self) -> None:
         """Back to the initial state (a fresh instance: FMI 2.0 has no cheaper reset for it)."""
@@ -158,13 +167,17 @@ class PlantHost:
     def set_wrench(self, tau) -> None:
         """External body wrench [X Y Z K M N] (N, N m), held over the next step."""
         self.wrench_in.values[:] = tau
-        self.wrench_in.put()
+        with FMU_LOCK:
+            self.wrench_in.put()
 
-    def step(self, h: float) -> np.ndarray:
-        """doStep(t, h); returns [eta(6) nu(6) nu_dot(6)] at t + h (a copy)."""
-        self.inst.do_step(self.t, h)
-        self.t += h
-        self.y = self.state_out.get().copy()
+    def step(self, h: float, t: float | None = None) -> np.ndarray:
+        """doStep(t, h) (t defaults to the end of the last step); returns
+        [eta(6) nu(6) nu_dot(6)] at t + h (a copy)."""
+        t = self.t if t is None else float(t)
+        with FMU_LOCK:
+            self.inst.do_step(t, h)
+            self.y = self.state_out.get().copy()
+        self.t = t + h
         return self.y
 
     @property
@@ -182,4 +195,5 @@ class PlantHost:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self.inst.close()
+            with FMU_LOCK:
+                self.inst.close()

@@ -25,7 +25,6 @@ can do is increment a counter.
 from __future__ import annotations
 
 import errno
-import os
 import re
 import select
 import socket
@@ -431,7 +430,3 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         s.bind((host, 0))
         return s.getsockname()[1]
 
-
-def env_mavlink20() -> None:
-    """Make pymavlink's process-wide default MAVLink 2 as well (for tools we start)."""
-    os.environ.setdefault("MAVLINK20", "1")

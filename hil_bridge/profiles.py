@@ -33,12 +33,12 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-AXES = ("X", "Y", "Z", "K", "M", "N")
-WRENCH_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m")
-#: Default normalization of the NPS AUV wrench (N, N, N, N m, N m, N m): full stick.
-#: Chosen above the steady demand of the paper scenario (a few kN) so that 1/1000 of it
-#: (the MANUAL_CONTROL resolution) is a small fraction of what the controller asks for.
-DEFAULT_MAX_WRENCH = (20000.0, 20000.0, 20000.0, 10000.0, 20000.0, 10000.0)
+from .defaults import AXES, DEFAULT_MAX_WRENCH, WRENCH_UNITS
+
+__all__ = ["AXES", "WRENCH_UNITS", "DEFAULT_MAX_WRENCH", "ProfileError", "check_max_wrench", "normalize",
+           "Profile", "ArduSubManualControl", "ArduSubRcOverride", "RoverManualControl", "PROFILES",
+           "make_profile", "profile_for"]
+
 INT16_MAX = 32767
 RC_IGNORE = 65535
 RC_RELEASE = 0

@@ -18,6 +18,7 @@ import json
 import math
 import platform
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,13 @@ from pathlib import Path
 import numpy as np
 
 ORDERS = ("gauss-seidel", "jacobi")
+
+#: One lock for every FMU call in this process. pythonfmu FMUs entered at the same time
+#: from two threads corrupt the heap (measured: "free(): corrupted unsorted chunks", SIGABRT
+#: within seconds): FMPy's ctypes calls release the GIL, so two threads can be inside the
+#: FMUs' native code at once. A master run holds it for the whole run (a threaded Dask
+#: worker then runs cases one after the other); the MAVLink side takes it per call.
+FMU_LOCK = threading.RLock()
 
 
 class CosimError(RuntimeError):
@@ -238,15 +246,16 @@ class CoSimulation:
         n_steps = int(round((stop_time - t0) / h))
         if n_steps < 1:
             raise ValueError(f"stop_time must exceed start_time by at least one step ({h} s)")
-        plant = FmuInstance(self.plant_fmu, "plant")
-        ctrl = FmuInstance(self.controller_fmu, "controller")
-        try:
-            plant.initialize(t0, self.plant_params)
-            ctrl.initialize(t0, self.controller_params)
-            return self._loop(plant, ctrl, n_steps, progress)
-        finally:
-            ctrl.close()
-            plant.close()
+        with FMU_LOCK:
+            plant = FmuInstance(self.plant_fmu, "plant")
+            ctrl = FmuInstance(self.controller_fmu, "controller")
+            try:
+                plant.initialize(t0, self.plant_params)
+                ctrl.initialize(t0, self.controller_params)
+                return self._loop(plant, ctrl, n_steps, progress)
+            finally:
+                ctrl.close()
+                plant.close()
 
     def _loop(self, plant: FmuInstance, ctrl: FmuInstance, n_steps: int, progress) -> CosimResult:
         h, t0 = self.step, self.start_time

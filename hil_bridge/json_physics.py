@@ -1,0 +1,185 @@
+"""ArduPilot SITL external physics: the plant FMU behind SITL's JSON interface (DESIGN §10).
+
+Run SITL with ``--model JSON:<this host>`` (e.g. ``sim_vehicle.py -v ArduSub -f vectored
+--model JSON:127.0.0.1``) and ``ptnsmc vehicle --sitl-json 0.0.0.0:9002``: SITL's
+autopilot then flies the NPS AUV model. Protocol (libraries/SITL/SIM_JSON.cpp):
+
+* SITL sends a servo packet to UDP port 9002 every physics frame: ``<HHI16H``
+  (magic 18458, frame_rate Hz, frame_count, pwm[16] us; 40 bytes) or, with 32
+  channels, ``<HHI32H`` (magic 29569; 72 bytes);
+* it waits, in lock step, for the reply sent to the packet's source address: one JSON
+  object between newlines (SIM_JSON.cpp looks for the text between the last two
+  ``\\n``), serialized without spaces (``separators=(",", ":")``; current parsers reject
+  ``": "``), with ``timestamp`` (s), ``imu.gyro`` (rad/s, body), ``imu.accel_body``
+  (m/s^2, body, specific force: [0, 0, -9.81] at rest), ``position`` (m, NED),
+  ``velocity`` (m/s, NED) and ``attitude`` ([roll, pitch, yaw], rad);
+* a reply whose timestamp does not increase reads as a physics reset.
+
+Frame handling: a new ``frame_count`` steps the plant once by 1/frame_rate; the same
+``frame_count`` again (SITL re-sends after 1 s without a reply) gets the previous reply
+again without stepping; a smaller ``frame_count`` means SITL restarted: the plant is
+reset and time starts over. Thruster PWMs become a body wrench through ArduSub's
+vectored frame (:mod:`.thrusters`); the wrench drives the plant's ``tau_ext``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import select
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+
+from controller.vehicle.kinematics import rotation_zyx
+
+from .fmu_host import PlantHost, default_fmu
+from .telemetry import GRAVITY
+from .thrusters import VectoredFrame
+
+SERVO_16 = struct.Struct("<HHI16H")
+SERVO_32 = struct.Struct("<HHI32H")
+MAGIC_16, MAGIC_32 = 18458, 29569
+DEFAULT_PORT = 9002
+
+
+def parse_servo_packet(data: bytes):
+    """(frame_rate, frame_count, pwm tuple) of a servo packet, or a reason string if invalid."""
+    if len(data) == SERVO_16.size:
+        magic, rate, count, *pwm = SERVO_16.unpack(data)
+        if magic != MAGIC_16:
+            return f"bad magic {magic} for a {SERVO_16.size}-byte packet (want {MAGIC_16})"
+    elif len(data) == SERVO_32.size:
+        magic, rate, count, *pwm = SERVO_32.unpack(data)
+        if magic != MAGIC_32:
+            return f"bad magic {magic} for a {SERVO_32.size}-byte packet (want {MAGIC_32})"
+    else:
+        return f"size {len(data)} bytes (want {SERVO_16.size} or {SERVO_32.size})"
+    if rate == 0:
+        return "frame_rate 0"
+    return rate, count, tuple(pwm)
+
+
+def servo_packet(frame_count: int, pwm, frame_rate: int = 400) -> bytes:
+    """Build a servo packet as SITL sends it (16 or 32 channels by the length of ``pwm``)."""
+    pwm = list(pwm)
+    if len(pwm) <= 16:
+        return SERVO_16.pack(MAGIC_16, frame_rate, frame_count, *(pwm + [0] * (16 - len(pwm))))
+    if len(pwm) <= 32:
+        return SERVO_32.pack(MAGIC_32, frame_rate, frame_count, *(pwm + [0] * (32 - len(pwm))))
+    raise ValueError(f"at most 32 channels, got {len(pwm)}")
+
+
+class JsonPhysics:
+    """The plant FMU as SITL JSON physics (see the module docstring).
+
+    Parameters
+    ----------
+    plant_fmu : path, optional
+        ``NpsAuvPlant.fmu`` (default: built for this checkout).
+    plant_params : dict
+        Plant parameters (FMI names).
+    frame : VectoredFrame, optional
+        PWM -> wrench model (default: 5 kN thrusters on a 1 m arm).
+    bind : (host, port)
+        Where to listen for servo packets (SITL sends to port 9002).
+    """
+
+    def __init__(self, plant_fmu=None, plant_params: dict | None = None, frame: VectoredFrame | None = None,
+                 bind=("127.0.0.1", DEFAULT_PORT)):
+        self.plant = PlantHost(plant_fmu or default_fmu("NpsAuvPlant"), plant_params)
+        self.frame = frame or VectoredFrame()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind(tuple(bind))
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        self.last_count = None
+        self.last_reply = None
+        self.counters = {"packets": 0, "steps": 0, "duplicates": 0, "resets": 0, "gaps": 0,
+                         "invalid": 0}
+        self.last_invalid: str | None = None
+        self._stop = threading.Event()
+        self._thread = None
+
+    # ------------------------------------------------------------------ protocol
+    def state_json(self) -> dict:
+        """The reply object for the current plant state (SIM_JSON field names and units)."""
+        p = self.plant
+        eta, nu, nu_dot = p.eta, p.nu, p.nu_dot
+        R = rotation_zyx(eta[3], eta[4], eta[5])
+        omega = nu[3:6]
+        # Specific force in body axes: a_body - g_body, with a_body = nu_dot + omega x v.
+        accel = nu_dot[0:3] + np.cross(omega, nu[0:3]) - R.T @ np.array([0.0, 0.0, GRAVITY])
+        return {"timestamp": p.t,
+                "imu": {"gyro": [float(v) for v in omega], "accel_body": [float(v) for v in accel]},
+                "position": [float(v) for v in eta[0:3]],
+                "velocity": [float(v) for v in R @ nu[0:3]],
+                "attitude": [float(v) for v in eta[3:6]]}
+
+    def encode(self, obj: dict) -> bytes:
+        return b"\n" + json.dumps(obj, separators=(",", ":")).encode() + b"\n"
+
+    def handle(self, data: bytes) -> bytes | None:
+        """Answer one servo packet (None: invalid, counted, no reply)."""
+        parsed = parse_servo_packet(data)
+        if isinstance(parsed, str):
+            self.counters["invalid"] += 1
+            self.last_invalid = parsed
+            return None
+        rate, count, pwm = parsed
+        self.counters["packets"] += 1
+        if self.last_count is not None and count == self.last_count and self.last_reply is not None:
+            self.counters["duplicates"] += 1
+            return self.last_reply
+        if self.last_count is not None and count < self.last_count:
+            self.counters["resets"] += 1
+            self.plant.reset()
+        elif self.last_count is not None and count > self.last_count + 1:
+            self.counters["gaps"] += 1
+        self.last_count = count
+        tau = self.frame.wrench(pwm)
+        self.plant.set_wrench(tau)
+        self.plant.step(1.0 / rate)
+        self.counters["steps"] += 1
+        self.last_reply = self.encode(self.state_json())
+        return self.last_reply
+
+    # ------------------------------------------------------------------ serving
+    def serve(self, duration: float | None = None) -> None:
+        """Answer servo packets until stop() (or ``duration`` wall seconds)."""
+        end = math.inf if duration is None else time.monotonic() + duration
+        while not self._stop.is_set() and time.monotonic() < end:
+            ready, _, _ = select.select([self.sock], [], [], 0.05)
+            if not ready:
+                continue
+            while True:
+                try:
+                    data, addr = self.sock.recvfrom(2048)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                reply = self.handle(data)
+                if reply is not None:
+                    try:
+                        self.sock.sendto(reply, addr)
+                    except OSError:
+                        pass
+
+    def start(self) -> "JsonPhysics":
+        self._thread = threading.Thread(target=self.serve, name="json-physics", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+    def close(self) -> None:
+        self.stop()
+        self.sock.close()
+        self.plant.close()

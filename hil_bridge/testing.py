@@ -1,0 +1,202 @@
+"""Processes and helpers for loopback runs of the MAVLink side: tests, demos, benchmarks.
+
+* :class:`VehicleProcess` -- ``ptnsmc vehicle`` in a child process (the real CLI);
+* :class:`MavproxyRouter` -- MAVProxy from PyPI as a non-interactive router between a
+  master and an output, checked to be up before use;
+* :func:`datagram_fuzz` -- seeded random and truncated datagrams for robustness tests;
+* :func:`wait_for` -- poll a condition with a timeout (synchronization, not timing).
+"""
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def child_env() -> dict:
+    """Environment for child processes: this checkout first on PYTHONPATH."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def wait_for(condition, timeout: float = 10.0, interval: float = 0.01) -> bool:
+    """True as soon as ``condition()`` is true, False after ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return True
+        time.sleep(interval)
+    return bool(condition())
+
+
+class _Child:
+    proc: subprocess.Popen | None = None
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout: float = 5.0) -> int | None:
+        """SIGTERM (the CLIs shut down cleanly on it), then SIGKILL if needed."""
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        return self.proc.returncode
+
+    def kill(self) -> None:
+        """SIGKILL: the process vanishes as a cut link would (no clean shutdown)."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5.0)
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def output(self) -> str:
+        try:
+            return Path(self.log_path).read_text(errors="replace")
+        except OSError:
+            return ""
+
+
+class VehicleProcess(_Child):
+    """``python -m controller.cli vehicle ...`` as a child process.
+
+    Parameters
+    ----------
+    args : list of str
+        Arguments after ``vehicle`` (``--listen``, ``--lockstep``, ...).
+    log_path : path
+        File for the child's stdout and stderr.
+    """
+
+    def __init__(self, args, log_path):
+        self.args = [str(a) for a in args]
+        self.log_path = Path(log_path)
+
+    def start(self) -> "VehicleProcess":
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        out = open(self.log_path, "w")
+        self.proc = subprocess.Popen([sys.executable, "-m", "controller.cli", "vehicle", *self.args],
+                                     cwd=str(ROOT), env=child_env(), stdout=out, stderr=subprocess.STDOUT)
+        out.close()
+        # The CLI prints one line once its link is open (after the plant FMU loaded).
+        if not wait_for(lambda: "vehicle (" in self.output() or not self.alive(), 60.0):
+            raise RuntimeError(f"vehicle did not start:\n{self.output()}")
+        if not self.alive():
+            raise RuntimeError(f"vehicle exited with {self.proc.returncode}:\n{self.output()}")
+        return self
+
+
+def mavproxy_executable() -> str:
+    """Path of ``mavproxy.py`` (next to this interpreter, or on PATH)."""
+    here = Path(sys.executable).with_name("mavproxy.py")
+    if here.exists():
+        return str(here)
+    found = shutil.which("mavproxy.py")
+    if not found:
+        raise FileNotFoundError("mavproxy.py not found: pip install MAVProxy")
+    return found
+
+
+class MavproxyRouter(_Child):
+    """MAVProxy as a router: ``--master`` to the vehicle, ``--out`` for the bridge.
+
+    Runs non-interactively (``--daemon --non-interactive``), writes no state files,
+    requests no streams of its own (``--streamrate=-1``, so that it does not change
+    the rates the bridge set) and loads only the ``cmdlong`` module besides ``link``.
+    """
+
+    def __init__(self, master: str, out: str, log_path, extra=()):
+        self.master, self.out = master, out
+        self.log_path = Path(log_path)
+        self.extra = list(extra)
+
+    def start(self) -> "MavproxyRouter":
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        out = open(self.log_path, "w")
+        cmd = [sys.executable, mavproxy_executable(), f"--master={self.master}", f"--out={self.out}",
+               "--daemon", "--non-interactive", "--no-state", "--streamrate=-1",
+               "--default-modules=cmdlong", "--mav20", "--nowait", *self.extra]
+        self.proc = subprocess.Popen(cmd, cwd=str(self.log_path.parent), env=child_env(),
+                                     stdout=out, stderr=subprocess.STDOUT)
+        out.close()
+        if not wait_for(lambda: "Connect" in self.output() or not self.alive(), 30.0):
+            raise RuntimeError(f"MAVProxy did not start:\n{self.output()}")
+        if not self.alive():
+            raise RuntimeError(f"MAVProxy exited with {self.proc.returncode}:\n{self.output()}")
+        return self
+
+    def saw_vehicle(self) -> bool:
+        """MAVProxy printed that it detected the vehicle on its master link."""
+        return "Detected vehicle" in self.output()
+
+
+def datagram_fuzz(n: int, valid_frames, seed: int = 0):
+    """``n`` malformed datagrams, deterministic for a seed.
+
+    Kinds, in a seeded random mix: random bytes (first byte not a MAVLink magic),
+    valid frames truncated at a random length, valid frames with a corrupted CRC or
+    payload byte, and MAVLink 2 headers whose length field exceeds the datagram.
+    Every one of them is invalid by construction (so a receiver must count all ``n``).
+    """
+    rng = random.Random(seed)
+    frames = [bytes(f) for f in valid_frames]
+    out = []
+    for _ in range(n):
+        kind = rng.random()
+        if kind < 0.35:
+            length = rng.randint(1, 300)
+            data = bytearray(rng.getrandbits(8) for _ in range(length))
+            while data[0] in (0xFD, 0xFE):
+                data[0] = rng.getrandbits(8)
+        elif kind < 0.7:
+            f = rng.choice(frames)
+            data = bytearray(f[: rng.randint(1, len(f) - 1)])
+        elif kind < 0.9:
+            f = bytearray(rng.choice(frames))
+            # Flip one bit in the checksummed part or in the CRC itself: the CRC no longer matches.
+            i = rng.randint(1, len(f) - 1)
+            f[i] ^= 1 << rng.randint(0, 7)
+            data = f
+        else:
+            plen = rng.randint(10, 255)
+            body = bytes(rng.getrandbits(8) for _ in range(rng.randint(0, plen)))
+            data = bytearray([0xFD, plen, 0, 0, rng.getrandbits(8), 1, 1, 30, 0, 0]) + body
+        out.append(bytes(data))
+    return out
+
+
+def send_datagrams(datagrams, address, counter, batch: int = 100, timeout: float = 10.0) -> int:
+    """Send datagrams to ``address`` in batches, waiting for ``counter()`` to catch up.
+
+    The pacing keeps the receiver's socket buffer from overflowing (a dropped datagram
+    is not a datagram the receiver failed to count). Returns the final ``counter()``.
+    """
+    start = counter()
+    sent = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for i in range(0, len(datagrams), batch):
+            for d in datagrams[i:i + batch]:
+                s.sendto(d, address)
+                sent += 1
+            wait_for(lambda: counter() - start >= sent, timeout, 0.002)
+    return counter()

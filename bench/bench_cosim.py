@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def inprocess(scenario, law, seconds, dt):
+    from controller.cosim.inprocess import run_library_loop
     from controller.tracking import TrackingController
     from controller.vehicle.plant import Plant
 
@@ -32,21 +33,16 @@ def inprocess(scenario, law, seconds, dt):
     keys = ["tau", "commands", "tau_ext", "alloc", "tau_achieved", "tau_d_hat", "eta_ref"]
     scalars = ["s_norm", "e_norm", "saturated", "alloc_residual", "fin_authority", "W_norm"]
     data = np.empty((n + 1, 31 + 6 * len(keys) + len(scalars)))
-    t0 = time.perf_counter()
-    for k in range(n + 1):
-        t = k * dt
-        h = (k + 1) * dt - t
-        out = ctl.step(t, h, plant.eta, plant.nu)
+
+    def record(k, t, plant, out):
         row = (plant.eta + plant.nu + plant.nu_dot + [plant.speed] + plant.tau_dist + plant.act)
         for key in keys:
             row += out[key]
         row += [out[s] for s in scalars]
         data[k] = row
-        if k == n:
-            break
-        plant.set_tau_ext(out["tau_ext"])
-        plant.set_commands(out["commands"])
-        plant.step(h)
+
+    t0 = time.perf_counter()
+    run_library_loop(plant, ctl, dt, n, record)
     return time.perf_counter() - t0
 
 

@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 
+from controller.cosim.inprocess import run_library_loop
 from controller.cosim.master import CoSimulation, CosimError
 from controller.cosim.scenario import Scenario, run_scenario
 from controller.tracking import TrackingController
@@ -16,16 +17,9 @@ SC = Scenario.load("paper")
 
 
 def _inprocess(plant_params, ctrl_params, dt, n):
-    plant, ctl = Plant(plant_params), TrackingController(ctrl_params)
     eta = []
-    for k in range(n + 1):
-        eta.append(plant.eta)
-        out = ctl.step(k * dt, (k + 1) * dt - k * dt, plant.eta, plant.nu)
-        if k == n:
-            break
-        plant.set_tau_ext(out["tau_ext"])
-        plant.set_commands(out["commands"])
-        plant.step((k + 1) * dt - k * dt)
+    run_library_loop(Plant(plant_params), TrackingController(ctrl_params), dt, n,
+                     lambda k, t, plant, out: eta.append(plant.eta))
     return np.array(eta)
 
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from controller.cosim.inprocess import run_library_loop
 from controller.cosim.scenario import Scenario
 from controller.observers import StateObserver
 from controller.params import ParameterError
@@ -15,11 +16,6 @@ from controller.vehicle.sensors import SENSORS
 
 Q = np.array([1e-4] * 3 + [1e-6] * 3 + [1e-2] * 3 + [1e-4] * 3)
 R = {name: list(spec[2]) for name, spec in SENSORS.items()}
-
-
-def _sensors(plant):
-    s = plant.sensors
-    return {name: (list(s.values[name]), s.counts[name]) for name, *_ in s._config}
 
 
 def test_sensor_rates_noise_bias_and_seed():
@@ -68,8 +64,8 @@ def _open_loop(kind, seconds=60.0, dt=0.02):
     counts = {}
     errors = []
     for _ in range(int(seconds / dt)):
-        fresh = {k: v for k, (v, c) in _sensors(plant).items() if c != counts.get(k)}
-        counts = {k: c for k, (_, c) in _sensors(plant).items()}
+        fresh = {k: v for k, (v, c) in plant.sensor_readings().items() if c != counts.get(k)}
+        counts = {k: c for k, (_, c) in plant.sensor_readings().items()}
         err = np.r_[plant.eta, plant.nu] - obs.x[:12]          # the prior's error
         err[3:6] = (err[3:6] + math.pi) % (2 * math.pi) - math.pi
         errors.append(err)
@@ -132,12 +128,8 @@ def _closed_loop(sensor_overrides, seconds=90.0, dt=0.01):
                    **sensor_overrides})
     ctl = TrackingController({**sc.controller_params("ptnsmc"), "observer": "ukf_dist"})
     err = []
-    for k in range(int(seconds / dt)):
-        out = ctl.step(k * dt, dt, plant.eta, plant.nu, _sensors(plant))
-        d = np.array(plant.eta[:3]) - np.array(out["eta_ref"][:3])
-        err.append(d)
-        plant.set_tau_ext(out["tau_ext"])
-        plant.step(dt)
+    run_library_loop(plant, ctl, dt, int(seconds / dt) - 1, lambda k, t, p, out: err.append(
+        np.array(p.eta[:3]) - np.array(out["eta_ref"][:3])))
     err = np.array(err[int(60 / dt):])
     return float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
 

@@ -5,6 +5,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
+from controller.cosim.inprocess import run_library_loop
 from controller.cosim.metrics import settling_time
 from controller.cosim.montecarlo import draw_cases, run_case
 from controller.cosim.scenario import Scenario
@@ -38,15 +39,11 @@ def test_bound_holds_for_random_initial_conditions():
 def _settle(law, x_offset, stop=70.0, dt=0.02):
     sc = Scenario.load("paper")
     plant = Plant({**sc.plant, "eta0[1]": x_offset, "eta0[2]": 0.0, "eta0[3]": 0.0})
-    ctl = TrackingController(sc.controller_params(law))
     n = int(stop / dt)
-    e = np.empty(n)
-    for k in range(n):
-        out = ctl.step(k * dt, dt, plant.eta, plant.nu)
-        e[k] = out["e_norm"]
-        plant.set_tau_ext(out["tau_ext"])
-        plant.step(dt)
-    return settling_time(dt * np.arange(n), e, sc.settling_band)
+    e = np.empty(n + 1)
+    run_library_loop(plant, TrackingController(sc.controller_params(law)), dt, n,
+                     lambda k, t, p, out: e.__setitem__(k, out["e_norm"]))
+    return settling_time(dt * np.arange(n + 1), e, sc.settling_band)
 
 
 def test_finite_time_settling_grows_with_initial_error():
@@ -65,12 +62,9 @@ def test_network_weights_stay_bounded_over_a_long_run():
     plant = Plant({**sc.plant, "disturbance_level": 1.0, "disturbance_seed": 4})
     ctl = TrackingController(sc.controller_params("ptnsmc"))
     dt, n = 0.02, 30000
-    w = np.empty(n)
-    for k in range(n):
-        out = ctl.step(k * dt, dt, plant.eta, plant.nu)
-        w[k] = out["W_norm"]
-        plant.set_tau_ext(out["tau_ext"])
-        plant.step(dt)
+    w = np.empty(n + 1)
+    out = run_library_loop(plant, ctl, dt, n, lambda k, t, p, o: w.__setitem__(k, o["W_norm"]))
+    w = w[:n]
     first, second = w[: n // 2].max(), w[n // 2:].max()
     assert np.all(np.isfinite(w))
     assert second <= 1.2 * first

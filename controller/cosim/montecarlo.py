@@ -14,6 +14,7 @@ import numpy as np
 from ..params import ParamSet
 from ..tracking import CONTROLLER_PARAMETERS, TrackingController
 from ..vehicle.plant import Plant
+from .inprocess import run_library_loop
 from .metrics import settling_time
 from .scenario import Scenario
 
@@ -41,21 +42,17 @@ def run_case(scenario: Scenario, case: dict, law: str = "ptnsmc") -> dict:
     ctl = TrackingController(params)
     dt = scenario.step
     n = int(round(scenario.stop_time / dt))
-    e = np.empty(n + 1)
+    e = np.full(n + 1, math.inf)
     t = dt * np.arange(n + 1)
     error = None
+
+    def record(k, _t, _plant, out):
+        e[k] = out["e_norm"]
+
     try:
-        for k in range(n + 1):
-            out = ctl.step(k * dt, dt, plant.eta, plant.nu)
-            e[k] = out["e_norm"]
-            if k == n:
-                break
-            plant.set_tau_ext(out["tau_ext"])
-            plant.set_commands(out["commands"])
-            plant.step((k + 1) * dt - k * dt)
+        run_library_loop(plant, ctl, dt, n, record)
     except (ValueError, ArithmeticError) as exc:
         error = f"{type(exc).__name__}: {exc}"
-        e[k:] = math.inf
     ps = ParamSet(CONTROLLER_PARAMETERS, params)
     bound = ps["T2"] + ps["T_pre"]
     ts = settling_time(t, e, scenario.settling_band)

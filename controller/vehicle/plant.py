@@ -139,6 +139,11 @@ class Plant:
         (self.commands if kind == "commands" else self.tau_ext)[index] = x
         self._nu_dot = None
 
+    def sensor_readings(self) -> dict:
+        """{sensor: (values, sample_count)} of the enabled sensors (an observer's input)."""
+        s = self.sensors
+        return {name: (list(s.values[name]), s.counts[name]) for name, *_ in s._config}
+
     def current_ned(self) -> tuple:
         p = self.params
         vc, beta = p["current_speed"], p["current_direction"]

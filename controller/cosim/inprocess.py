@@ -1,0 +1,29 @@
+"""The closed loop with the library objects in process (no FMI), in the master's order.
+
+Same ordering and time grid as the FMPy master's Gauss-Seidel mode: at t_k the controller
+reads the plant's state (and sensors, when it has an observer), then the plant steps over
+[t_k, t_(k+1)] with the command computed at t_k. Used by the Monte Carlo runner, the
+in-process benchmark and the tests that need many closed-loop runs quickly.
+"""
+from __future__ import annotations
+
+
+def run_library_loop(plant, controller, dt: float, steps: int, callback=None) -> dict:
+    """Run ``steps`` steps; ``callback(k, t, plant, out)`` sees each step before the plant moves.
+
+    Returns the controller's last outputs. Sensor readings are passed when the controller
+    has an observer.
+    """
+    observe = controller.observer is not None
+    out = None
+    for k in range(steps + 1):
+        t = k * dt
+        h = (k + 1) * dt - t
+        out = controller.step(t, h, plant.eta, plant.nu, plant.sensor_readings() if observe else None)
+        if callback is not None:
+            callback(k, t, plant, out)
+        if k == steps:
+            break
+        plant.set_inputs(out["commands"], out["tau_ext"])
+        plant.step(h)
+    return out

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -186,5 +187,18 @@ def main(argv=None) -> int:
         raise
 
 
+def console_main() -> None:
+    """The ``ptnsmc`` entry point: :func:`main`, then exit without the native teardown.
+
+    pythonfmu's library can abort the process at exit after FMUs were used (pythonfmu issue
+    228, DESIGN §11.8), which would turn a finished, successful command into exit status 134.
+    Every output file is closed by then; only the interpreter's teardown is skipped.
+    """
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(int(code or 0))
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

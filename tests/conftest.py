@@ -35,3 +35,21 @@ def controller_fmu(fmu_dir) -> Path:
     if not path.exists():
         pytest.skip("controller FMU source not present")
     return path
+
+
+# pythonfmu's native library tears the embedded interpreter state down from a C++ static
+# destructor at process exit; in a process that imported numpy this can abort *after* the
+# tests have finished (pythonfmu issue 228, DESIGN §11.8: "corrupted double-linked list",
+# exit status 134). The test results are final by then, so the session ends with their exit
+# status without running the native teardown.
+def pytest_sessionfinish(session, exitstatus):
+    session.config._ptnsmc_exitstatus = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    status = getattr(config, "_ptnsmc_exitstatus", None)
+    if status is not None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)

@@ -184,7 +184,7 @@ class GuardedSlave(Fmi2Slave):
                     self.report(f"set {name}: {type(exc).__name__}: {exc}")
 
     def set_real(self, vrs, values):
-        if self._bulk_set is not None and tuple(vrs) == self._all_inputs and math.isfinite(
+        if self._bulk_set is not None and vrs == self._all_inputs and math.isfinite(
                 sum(values)):                    # any NaN or inf makes the sum non-finite
             try:
                 self._bulk_set(values)
@@ -209,8 +209,9 @@ class GuardedSlave(Fmi2Slave):
         ``snapshot()`` returns the values of every output in declaration order; it must agree
         with the individual getters (tests check that it does).
         """
-        self._all_outputs = tuple(vr for vr, v in self.vars.items()
-                                  if v.causality == Fmi2Causality.output)
+        # A list: pythonfmu hands the value references over as a list, and list == list
+        # needs no conversion.
+        self._all_outputs = [vr for vr, v in self.vars.items() if v.causality == Fmi2Causality.output]
         self._snapshot = snapshot
 
     def enable_input_bulk(self, bulk_setter) -> None:
@@ -220,18 +221,17 @@ class GuardedSlave(Fmi2Slave):
         finite; any other request, or a non-finite value, takes the per-variable path (which
         names the offending variable).
         """
-        self._all_inputs = tuple(vr for vr, v in self.vars.items()
-                                 if v.causality == Fmi2Causality.input)
+        self._all_inputs = [vr for vr, v in self.vars.items() if v.causality == Fmi2Causality.input]
         self._bulk_set = bulk_setter
 
     def get_real(self, vrs):
-        key = tuple(vrs)
-        if key == self._all_outputs:
+        if vrs == self._all_outputs:
             try:
                 return self._snapshot()
             except Exception as exc:
                 self.report(f"getReal: {type(exc).__name__}: {exc}")
                 return [math.nan] * len(vrs)
+        key = tuple(vrs)
         getters = self._get_plans.get(key)
         try:
             if getters is None:

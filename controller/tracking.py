@@ -167,6 +167,8 @@ class TrackingController:
                 raise ParameterError("observer", str(exc)) from None
         self.tau_limit = np.array(p.vector("tau_limit", 6))
         self._limited = bool(np.any(self.tau_limit > 0.0))
+        self._fins = p["actuation"] == "fins"
+        self._nn_prior = p["nn_prior"] == "observer"
         self.allocator = Allocator()
         self.reset_outputs()
         self._dirty = False
@@ -255,14 +257,14 @@ class TrackingController:
                 np.tanh(e, out=z[6:])
                 h = self.network.features(z)
                 tau_d_hat = self.network.output(h)
-            if self.observer is not None and self.params["nn_prior"] == "observer":
+            if self.observer is not None and self._nn_prior:
                 tau_d_hat = tau_d_hat + self.observer.disturbance
             tau = nom.bias(eta, nu) + nom.M @ (Jinv @ acc) - tau_d_hat
         demand = tau
         if self._limited:
             tau = np.where(self.tau_limit > 0.0, np.clip(tau, -self.tau_limit, self.tau_limit), tau)
         ui, achieved, residual, authority = self.allocator.allocate(tau, nu[0], nu)
-        fins = self.params["actuation"] == "fins"
+        fins = self._fins
         # Axes whose demand the actuators do not deliver (clipped wrench, or fins that
         # saturate or have no authority on that axis). An unlimited wrench delivers all.
         short = None

@@ -103,3 +103,20 @@ def test_ftsmc_command_has_no_singularity():
     assert np.all(np.isfinite(v)) and np.all(v == 0)
     v, _ = law.command(np.full(6, 1e-12), np.full(6, -1e-12))
     assert np.all(np.isfinite(v))
+
+
+@pytest.mark.parametrize("switch", ["sign", "sat", "tanh"])
+def test_command_equals_composition_of_the_equations(switch):
+    """The expanded hot-path command equals -Phi(e) e_dot - k sw(s) - rho(s) built from the
+    separate functions (eqs. 19-20 corrected and the reaching law), inside and outside the patch."""
+    from controller.laws.switching import switching
+    law = Ptnsmc(k=0.3, switch=switch)
+    for scale in (1e-5, 0.01, 1.0, 5.0):
+        e, ed = rng.normal(size=6) * scale, rng.normal(size=6)
+        v, s = law.command(e, ed)
+        s_ref = ed + phi(e, law.a, law.T, law.eps)
+        v_ref = (-phi_jacobian(e, law.a, law.T, law.eps) @ ed
+                 - law.k * switching(s_ref, switch, law.boundary)
+                 - reaching_term(s_ref, law.c, law.d, law.T2))
+        np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(v, v_ref, rtol=1e-10, atol=1e-12)

@@ -260,7 +260,12 @@ class GuardedSlave(Fmi2Slave):
         self._initialized = True
 
     def do_step(self, current_time, step_size):
-        self._guard(f"doStep at t = {current_time:g} s", self.step, current_time, step_size)
+        try:
+            self.step(current_time, step_size)
+        except (ParameterError, FmuError) as exc:
+            self.report(f"doStep at t = {current_time:g} s: {exc}")
+        except Exception as exc:   # still an error status, never a crash of the host
+            self.report(f"doStep at t = {current_time:g} s: {type(exc).__name__}: {exc}")
         return True
 
     # ------------------------------------------------------------- state

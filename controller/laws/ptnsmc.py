@@ -118,22 +118,25 @@ class Ptnsmc:
         :func:`reaching_term`, with the norms and exponentials computed once.
         """
         a, T, eps = self.a, self.T, self.eps
-        r = math.sqrt(float(e @ e))
+        r2 = float(e @ e)
+        r = math.sqrt(r2)
         if r < eps:
-            g = surface_gain(eps, a, T, eps)
-            s = edot + g * e
-            phid = g * edot
+            alpha = surface_gain(eps, a, T, eps)     # phi = alpha e, Phi = alpha I
+            beta = 0.0
         else:
+            # Phi(e) e_dot = alpha e_dot + beta e with alpha = g(r) = exp(r^a) / (a T r^a) and
+            # beta = exp(r^a) / T (1 - r^-a) (e . e_dot) / r^2 (eq. 20 corrected, expanded).
             ra = r ** a
             ex = math.exp(ra)
-            s = edot + e * (ex / (a * T * ra))
-            eh = e / r
-            p = float(eh @ edot)
-            phid = (ex / (a * T)) * ((edot - a * p * eh) / ra + a * p * eh)
-        v = -phid - self.k * switching(s, self.switch, self.boundary)
+            alpha = ex / (a * T * ra)
+            beta = ex / T * (1.0 - 1.0 / ra) * float(e @ edot) / r2
+        s = edot + alpha * e
+        v = -alpha * edot - self.k * switching(s, self.switch, self.boundary)
+        if beta != 0.0:
+            v -= beta * e
         ns = math.sqrt(float(s @ s))
         if ns > 0.0:
             cd = self.c * self.d
             pw = ns ** cd
-            v = v - s * (math.exp(pw) / (cd * self.T2 * pw))
+            v -= s * (math.exp(pw) / (cd * self.T2 * pw))
         return v, s

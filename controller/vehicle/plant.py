@@ -97,6 +97,7 @@ class Plant:
         self._base = None               # derivative at (x, act) with _extra_prev (derived)
         self.sensors = SensorSuite(p)
         self.sensors.sample(0.0, self.x)
+        self._substeps, self._lag = p["substeps"], p["actuator_lag"]
 
     def set_parameter(self, name: str, value) -> None:
         """Set one parameter; fixed ones re-initialize the plant. Atomic on error."""
@@ -154,9 +155,7 @@ class Plant:
         """Advance the plant by one communication step of ``dt`` seconds."""
         if not (math.isfinite(dt) and dt > 0.0):
             raise ParameterError("step_size", f"communication step must be > 0 s, got {dt!r}")
-        n = self.params["substeps"]
-        h = dt / n
-        lag = self.params["actuator_lag"]
+        n, lag = self._substeps, self._lag      # fixed parameters, read at reset
         cmd = [min(max(c, -lim), lim) for c, lim in zip(self.commands, INPUT_LIMITS)]
         dist = self.disturbance
         dist.level = self.params["disturbance_level"]
@@ -166,6 +165,7 @@ class Plant:
         cur = self.current_ned()
         f = self.model.derivative
         x, act = self.x, self.act
+        h = dt / n
         hh, h6 = 0.5 * h, h / 6.0
         first = True
         if lag > 0.0:

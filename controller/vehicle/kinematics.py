@@ -37,16 +37,21 @@ def wrap_angle(a):
     return float(w) if np.ndim(w) == 0 else w
 
 
+def rotation_entries(cphi, sphi, cth, sth, cpsi, spsi):
+    """The nine entries of R_zyx, row by row, from the angles' cosines and sines.
+
+    The one place R_zyx is written out: floats for the scalar hot paths (plant derivative,
+    control law), numpy arrays for the observers' batched sigma points.
+    """
+    return (cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth,
+            spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi,
+            -sth, cth * sphi, cth * cphi)
+
+
 def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     """Body-to-NED rotation matrix R_zyx(phi, theta, psi) = Rz(psi) Ry(theta) Rx(phi)."""
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    return np.array([
-        [cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth],
-        [spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi],
-        [-sth, cth * sphi, cth * cphi],
-    ])
+    return np.array(rotation_entries(math.cos(phi), math.sin(phi), math.cos(theta),
+                                     math.sin(theta), math.cos(psi), math.sin(psi))).reshape(3, 3)
 
 
 def transform_zyx(phi: float, theta: float) -> np.ndarray:
@@ -161,9 +166,7 @@ def jacobian_terms(eta, nu):
     sth = math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
     tth = sth / cth
-    R00, R01, R02 = cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth
-    R10, R11, R12 = spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi
-    R20, R21, R22 = -sth, cth * sphi, cth * cphi
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = rotation_entries(cphi, sphi, cth, sth, cpsi, spsi)
     J = np.zeros((6, 6))
     J[0, :3] = (R00, R01, R02)
     J[1, :3] = (R10, R11, R12)

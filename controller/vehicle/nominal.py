@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from .kinematics import rotation_entries
 from .npsauv import NpsAuvParameters, mass_matrix
 
 #: The paper's damping matrix D (section 4.1).
@@ -145,9 +146,10 @@ def observer_derivative(model: NominalModel, X: np.ndarray, tau: np.ndarray) -> 
     cpsi, spsi = np.cos(psi), np.sin(psi)
     u, v, w, p, q, r = nu.T
     out = np.empty_like(X)
-    out[:, 0] = cpsi * cth * u + (-spsi * cphi + cpsi * sth * sphi) * v + (spsi * sphi + cpsi * cphi * sth) * w
-    out[:, 1] = spsi * cth * u + (cpsi * cphi + sphi * sth * spsi) * v + (-cpsi * sphi + sth * spsi * cphi) * w
-    out[:, 2] = -sth * u + cth * sphi * v + cth * cphi * w
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = rotation_entries(cphi, sphi, cth, sth, cpsi, spsi)
+    out[:, 0] = R00 * u + R01 * v + R02 * w
+    out[:, 1] = R10 * u + R11 * v + R12 * w
+    out[:, 2] = R20 * u + R21 * v + R22 * w
     sq_cr = sphi * q + cphi * r
     out[:, 3] = p + sq_cr * sth / cth
     out[:, 4] = cphi * q - sphi * r

@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kinematics import COS_THETA_MIN, KinematicSingularityError, check_pitch, rotation_zyx
+from .kinematics import (COS_THETA_MIN, KinematicSingularityError, check_pitch, rotation_entries,
+                         rotation_zyx)
 
 #: Fin deflection limit |delta| <= 20 deg (model spec §1).
 FIN_LIMIT_RAD = math.radians(20.0)
@@ -375,9 +376,7 @@ class NpsAuvModel:
             check_pitch(theta)
         cpsi, spsi = math.cos(psi), math.sin(psi)
         # Body-to-NED rotation, row by row.
-        R00, R01, R02 = cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth
-        R10, R11, R12 = spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi
-        R20, R21, R22 = -sth, cth * sphi, cth * cphi
+        R00, R01, R02, R10, R11, R12, R20, R21, R22 = rotation_entries(cphi, sphi, cth, sth, cpsi, spsi)
 
         cn_, ce_, cd_ = current_ned
         if cn_ != 0.0 or ce_ != 0.0 or cd_ != 0.0:

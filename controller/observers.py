@@ -1,8 +1,8 @@
 """State observers on the nominal model with filterpy (DESIGN §6; the paper's section 4.3).
 
 State x = [eta (6), nu (6)], optionally augmented with a slowly varying generalized
-disturbance d (6) (``ukf_dist``): a disturbance observer whose estimate can seed the RBF
-network. The process model is the controller's nominal model driven by the controller's
+disturbance d (6) and a horizontal NED water current c (2) (``ukf_dist``; the current with
+``current=True``): a disturbance observer whose estimate can seed the RBF network. The process model is the controller's nominal model driven by the controller's
 own tau (:func:`controller.vehicle.nominal.observer_propagate`, RK4); measurement updates
 happen only for sensors with a new sample; angle residuals are wrapped.
 
@@ -27,6 +27,7 @@ from filterpy.kalman import CubatureKalmanFilter, ExtendedKalmanFilter, MerweSca
 from filterpy.kalman import UnscentedKalmanFilter
 from filterpy.kalman.CubatureKalmanFilter import spherical_radial_sigmas
 
+from .vehicle.kinematics import rotation_zyx
 from .vehicle.nominal import NominalModel, observer_jacobian, observer_propagate
 
 OBSERVERS = ("none", "ekf", "ukf", "ckf", "ukf_dist")
@@ -92,13 +93,19 @@ class StateObserver:
         Measurement noise standard deviation per sensor name (vectors).
     x0 : array (n,)
         Initial estimate.
+    current : bool
+        ``ukf_dist`` only: two more states, the horizontal NED current (random walk), acting
+        through the nominal damping (:func:`controller.vehicle.nominal.observer_derivative`).
     """
 
-    def __init__(self, kind: str, nominal: NominalModel, q, p0, r: dict, x0, dt: float = 0.01):
+    def __init__(self, kind: str, nominal: NominalModel, q, p0, r: dict, x0, dt: float = 0.01,
+                 current: bool = False):
         if kind not in OBSERVERS or kind == "none":
             raise ValueError(f"observer must be one of {', '.join(OBSERVERS[1:])}, got {kind!r}")
+        if current and kind != "ukf_dist":
+            raise ValueError(f"the current state needs the disturbance observer ukf_dist, not {kind}")
         self.kind = kind
-        self.n = n = 18 if kind == "ukf_dist" else 12
+        self.n = n = (18 if kind == "ukf_dist" else 12) + (2 if current else 0)
         self.nominal = nominal
         q, p0 = np.asarray(q, float), np.asarray(p0, float)
         if q.shape != (n,) or p0.shape != (n,):
@@ -225,8 +232,22 @@ class StateObserver:
         return self.x[6:12]
 
     @property
+    def current(self) -> np.ndarray:
+        """Estimated horizontal NED current (c_n, c_e) in m/s (zeros without the current state)."""
+        return self.x[18:20].copy() if self.n > 18 else np.zeros(2)
+
+    @property
     def disturbance(self) -> np.ndarray:
-        return self.x[12:18] if self.n > 12 else np.zeros(6)
+        """The generalized force the nominal model misses, as the filter sees it:
+        d_hat + D nu_c_hat (body frame; zeros without the disturbance state)."""
+        if self.n <= 12:
+            return np.zeros(6)
+        x = self.x
+        d = x[12:18].copy()
+        if self.n > 18:
+            R = rotation_zyx(x[3], x[4], x[5])
+            d[:3] += self.nominal._d[:3] * (R[:2].T @ x[18:20])
+        return d
 
     def nees(self, eta_true, nu_true) -> float:
         """Normalized estimation error squared of the 12 kinematic states (angles wrapped)."""

@@ -32,6 +32,7 @@ NU_SCALE = np.array([2.0, 1.0, 1.0, 0.5, 0.5, 0.5])
 # Shared read-only zero outputs (never mutated: outputs are replaced, not edited).
 _ZEROS6 = [0.0] * 6
 _ZEROS12 = [0.0] * 12
+_ZEROS2 = [0.0] * 2
 LAWS = ("ptnsmc", "ftsmc", "lqr")
 
 CONTROLLER_PARAMETERS = [
@@ -102,6 +103,10 @@ CONTROLLER_PARAMETERS = [
     Param("obs_p0_vel", 1.0, "1", "Initial covariance, linear velocities ((m/s)^2)", lo=0.0, lo_open=True),
     Param("obs_p0_rate", 0.01, "1", "Initial covariance, body rates ((rad/s)^2)", lo=0.0, lo_open=True),
     Param("obs_p0_dist", 1e6, "1", "Initial covariance, disturbance state (N^2)", lo=0.0, lo_open=True),
+    Param("obs_current", 1, "", "ukf_dist: also estimate the horizontal NED water current (1 on, 0 off)",
+          kind="integer", lo=0, hi=1),
+    Param("obs_q_current", 1e-6, "1", "Observer process noise, water current ((m/s)^2/s)", lo=0.0),
+    Param("obs_p0_current", 1.0, "1", "Initial covariance, water current ((m/s)^2)", lo=0.0, lo_open=True),
     *[p for name, (idx, units, noise, _, what) in SENSORS.items()
       for p in vector_params(f"obs_r_{name}", len(idx), noise, list(units),
                              f"Observer's noise standard deviation of the {what}", lo=0.0, lo_open=True)],
@@ -154,15 +159,20 @@ class TrackingController:
         self._counts = {}
         self._observer_started = False
         if p["observer"] != "none":
-            n = 18 if p["observer"] == "ukf_dist" else 12
+            dist = p["observer"] == "ukf_dist"
+            current = dist and p["obs_current"] == 1
             q = [p["obs_q_pos"]] * 3 + [p["obs_q_att"]] * 3 + [p["obs_q_vel"]] * 3 + [p["obs_q_rate"]] * 3
             p0 = [p["obs_p0_pos"]] * 3 + [p["obs_p0_att"]] * 3 + [p["obs_p0_vel"]] * 3 + [p["obs_p0_rate"]] * 3
-            if n == 18:
+            if dist:
                 q += [p["obs_q_dist"]] * 6
                 p0 += [p["obs_p0_dist"]] * 6
+            if current:
+                q += [p["obs_q_current"]] * 2
+                p0 += [p["obs_p0_current"]] * 2
             r = {name: p.vector(f"obs_r_{name}", len(idx)) for name, (idx, *_) in SENSORS.items()}
             try:
-                self.observer = StateObserver(p["observer"], self.nominal, q, p0, r, np.zeros(n))
+                self.observer = StateObserver(p["observer"], self.nominal, q, p0, r, np.zeros(len(q)),
+                                              current=current)
             except ValueError as exc:
                 raise ParameterError("observer", str(exc)) from None
         self.tau_limit = np.array(p.vector("tau_limit", 6))
@@ -180,7 +190,8 @@ class TrackingController:
                     "tau_d_hat": z6, "eta_ref": list(self.trajectory(0.0)[0]),
                     "s_norm": 0.0, "e_norm": 0.0, "saturated": 0.0, "alloc_residual": 0.0,
                     "fin_authority": 0.0, "W_norm": 0.0, "eta_hat": z6, "nu_hat": z6,
-                    "P_diag": [0.0] * 12, "dist_hat": z6, "nis": 0.0, "nees": 0.0}
+                    "P_diag": [0.0] * 12, "dist_hat": z6, "current_hat": [0.0, 0.0],
+                    "nis": 0.0, "nees": 0.0}
         self.saturation_events = 0
 
     def set_parameter(self, name: str, value) -> None:
@@ -311,12 +322,14 @@ class TrackingController:
             obs.predict(tau, dt)
             self.out.update(eta_hat=obs.eta.tolist(), nu_hat=obs.nu.tolist(),
                             P_diag=np.diag(obs.P)[:12].tolist(), dist_hat=obs.disturbance.tolist(),
+                            current_hat=obs.current.tolist(),
                             nis=obs.nis if math.isfinite(obs.nis) else 0.0,
                             nees=obs.nees(eta_true, nu_true))
         else:
             out = self.out
             out["eta_hat"], out["nu_hat"] = out_eta, out_nu
             out["P_diag"], out["dist_hat"], out["nis"], out["nees"] = _ZEROS12, _ZEROS6, 0.0, 0.0
+            out["current_hat"] = _ZEROS2
         return self.out
 
     def _lqr(self, eta, nu, eta_d, deta_d, ddeta_d):

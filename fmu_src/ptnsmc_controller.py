@@ -104,7 +104,11 @@ class PtnsmcController(_slave.GuardedSlave):
                           "1", "Observer covariance diagonal, state [eta, nu] (SI units squared)")
         for i in range(6):
             self.add_real(f"dist_hat[{i + 1}]", "output", lambda i=i: out.out["dist_hat"][i], None,
-                          WRENCH_UNITS[i], "Disturbance-observer estimate d_hat (ukf_dist)")
+                          WRENCH_UNITS[i], "Disturbance-observer estimate: the generalized force "
+                          "the nominal model misses, d_hat + D nu_c_hat (ukf_dist)")
+        for i, axis in enumerate(("north", "east")):
+            self.add_real(f"current_hat[{i + 1}]", "output", lambda i=i: out.out["current_hat"][i],
+                          None, "m/s", f"Estimated water current, {axis} (ukf_dist, obs_current = 1)")
         self.add_real("nis", "output", lambda: out.out["nis"], None, "1",
                       "Normalized innovation squared of the last measurement update")
         self.add_real("nees", "output", lambda: out.out["nees"], None, "1",
@@ -130,7 +134,8 @@ class PtnsmcController(_slave.GuardedSlave):
                 + o["tau_d_hat"] + o["eta_ref"]
                 + [o["s_norm"], o["e_norm"], o["saturated"], o["alloc_residual"], o["fin_authority"],
                    o["W_norm"]]
-                + o["eta_hat"] + o["nu_hat"] + o["P_diag"] + o["dist_hat"] + [o["nis"], o["nees"]])
+                + o["eta_hat"] + o["nu_hat"] + o["P_diag"] + o["dist_hat"] + o["current_hat"]
+                + [o["nis"], o["nees"]])
 
     def on_initialized(self):
         self.ctl.build()  # checks the constraints between parameters (fmi2Error if violated)

@@ -33,6 +33,22 @@ def test_fmu_loop_equals_library_loop(fmu_dir):
     assert "meas_pos[1]" in conn and "pos_count" in conn        # the sensors, for observers
 
 
+def test_fmu_loop_with_observer_equals_library_loop(fmu_dir):
+    """The disturbance observer with its current state, no DVL and no gyro: the FMU pair and the
+    library loop agree bit for bit, and the FMU exposes the current estimate."""
+    plant = {**SC.plant, "vel_enabled": 0, "rate_enabled": 0}
+    params = {**SC.controller_params("ptnsmc"), "observer": "ukf_dist"}
+    res = CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu",
+                       plant, params, 0.01).run(3.0, progress=False)
+    ctl = TrackingController(params)
+    eta, cur = [], []
+    run_library_loop(Plant(plant), ctl, 0.01, 300, lambda k, t, p, out: (
+        eta.append(p.eta), cur.append(out["current_hat"])))
+    np.testing.assert_array_equal(res.vector("eta"), np.array(eta))
+    np.testing.assert_array_equal(res.vector("current_hat", 2), np.array(cur))
+    assert ctl.observer.n == 20 and np.any(np.array(cur)[-1] != 0.0)
+
+
 def test_results_files_and_metrics(fmu_dir, tmp_path):
     sc = Scenario.from_dict({**json.loads((SC.source and open(SC.source).read()) or "{}"),
                              "stop_time": 4.0})

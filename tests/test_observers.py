@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from controller.cosim.inprocess import run_library_loop
+from controller.cosim.inprocess import tracking_rmse
 from controller.cosim.scenario import Scenario
 from controller.observers import StateObserver
 from controller.params import ParameterError
@@ -122,27 +122,81 @@ def test_nees_inside_chi_square_band(kind):
     assert np.mean(nees) == pytest.approx(12.0, rel=0.25)
 
 
-def _closed_loop(sensor_overrides, seconds=90.0, dt=0.01):
+def _closed_loop(sensor_overrides, observer_overrides=None):
+    """Paper scenario (0.5 m/s current, +15 % added mass, +20 % damping), a 2.4 m / 0.1 rad
+    initial error, PTNSMC on the UKF with disturbance and current states, 90 s. Returns the
+    x, y, z tracking RMSE (m) and the position RMSE, from t = 60 s."""
     sc = Scenario.load("paper")
     plant = Plant({**sc.plant, "eta0[1]": 1.0, "eta0[2]": 2.0, "eta0[3]": 1.0, "eta0[6]": 0.1,
                    **sensor_overrides})
-    ctl = TrackingController({**sc.controller_params("ptnsmc"), "observer": "ukf_dist"})
-    err = []
-    run_library_loop(plant, ctl, dt, int(seconds / dt) - 1, lambda k, t, p, out: err.append(
-        np.array(p.eta[:3]) - np.array(out["eta_ref"][:3])))
-    err = np.array(err[int(60 / dt):])
-    return float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
+    ctl = TrackingController({**sc.controller_params("ptnsmc"), "observer": "ukf_dist",
+                              **(observer_overrides or {})})
+    axes = tracking_rmse(plant, ctl, 0.01, 90.0, 60.0)[:3]
+    return axes, float(np.sqrt(np.sum(axes ** 2)))
 
 
-def test_closed_loop_without_velocity_sensors():
-    """Position + attitude + depth only (no DVL, no gyro), UKF with the disturbance state:
-    the loop stays stable and tracks; its RMSE after settling is compared with the run that
-    has the full sensor suite (measured ratio about 4; DESIGN asks for 2, see the notes)."""
-    full = _closed_loop({})
-    reduced = _closed_loop({"vel_enabled": 0, "rate_enabled": 0})
+NO_VELOCITY_SENSORS = {"vel_enabled": 0, "rate_enabled": 0}
+
+
+def test_closed_loop_without_velocity_sensors_gnss_fix():
+    """DESIGN §6 evidence: position + attitude + depth only (no DVL, no gyro) against the full
+    sensor suite, both with the same position fix, here GNSS at the surface (RTK class:
+    0.05 m at 5 Hz, and the observer told so). Position tracking RMSE after settling within
+    2x of the full-sensor run (measured 1.39x: 0.035 m vs 0.025 m)."""
+    fix = {f"pos_noise[{i}]": 0.05 for i in (1, 2, 3)} | {"pos_rate": 5.0}
+    told = {f"obs_r_pos[{i}]": 0.05 for i in (1, 2, 3)}
+    full_axes, full = _closed_loop(fix, told)
+    red_axes, reduced = _closed_loop({**fix, **NO_VELOCITY_SENSORS}, told)
+    assert full < 0.05
+    assert reduced <= 2.0 * full, (reduced, full)
+    assert np.all(red_axes <= 2.0 * full_axes), (red_axes, full_axes)
+
+
+def test_closed_loop_without_velocity_sensors_usbl():
+    """The same with the default acoustic fix (USBL, 0.5 m at 1 Hz): stable and tracking, but
+    the horizontal axes pay for the missing velocity (measured 4.3x; see docs/observers.md and
+    bench/bench_output_feedback.py: even an ideal plant gives about 2.3x at this fix), while
+    depth, held by the 10 Hz pressure sensor, stays within 2x."""
+    full_axes, full = _closed_loop({})
+    red_axes, reduced = _closed_loop(NO_VELOCITY_SENSORS)
     assert full < 0.2
     assert reduced < 5.0 * full
     assert reduced < 1.0
+    assert red_axes[2] <= 2.0 * full_axes[2], (red_axes, full_axes)
+
+
+def test_current_state_converges_on_its_own_model():
+    """The nominal case for the current state: truth = the observer's 20-state model with a
+    0.4 m/s current and a constant d, the vehicle turning (a body-fixed d and an NED current
+    are told apart only by a change of heading), no DVL, no gyro. The current estimate
+    converges to the true current."""
+    rng = np.random.default_rng(5)
+    model = NominalModel()
+    tau = np.array([300.0, 0.0, 0.0, 0.0, 0.0, 80.0])
+    cur = np.array([0.3, -0.26])
+    truth = np.r_[0, 0, 5, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 150.0, -200.0, 0, 0, 0, 0, cur]
+    q = np.r_[Q, [1e2] * 6, [1e-6] * 2]
+    p0 = np.r_[[1.0] * 3, [1e-3] * 3, [0.1] * 3, [1e-3] * 3, [1e6] * 6, [1.0] * 2]
+    x0 = np.r_[truth[:12] + rng.normal(size=12) * np.sqrt(p0[:12]), np.zeros(8)]
+    obs = StateObserver("ukf_dist", model, q, p0, R, x0, current=True)
+    dt, rates = 0.02, {name: spec[3] for name, spec in SENSORS.items()}
+    est = []
+    for k in range(int(150 / dt)):
+        t = k * dt
+        fresh = {}
+        for name in ("pos", "depth", "att"):
+            if abs(t * rates[name] - round(t * rates[name])) < 1e-6:
+                idx = {"pos": (0, 1, 2), "depth": (2,), "att": (3, 4, 5)}[name]
+                fresh[name] = [truth[i] + s * rng.standard_normal() for i, s in zip(idx, R[name])]
+        obs.update(fresh)
+        est.append(obs.current)
+        obs.predict(tau, dt)
+        truth = observer_propagate(model, truth[None], tau, dt)[0]
+    assert abs(truth[5]) > 2 * math.pi                     # it turned at least once
+    np.testing.assert_allclose(np.mean(est[-500:], axis=0), cur, atol=0.05)
+    assert np.max(np.abs(np.array(est[-500:]) - cur)) < 0.1
+    with pytest.raises(ValueError, match="needs the disturbance observer"):
+        StateObserver("ukf", model, Q, np.ones(12), R, np.zeros(12), current=True)
 
 
 def test_observer_parameters_are_validated():

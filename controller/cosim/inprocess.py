@@ -7,6 +7,10 @@ in-process benchmark and the tests that need many closed-loop runs quickly.
 """
 from __future__ import annotations
 
+import numpy as np
+
+from ..vehicle.kinematics import wrap_errors
+
 
 def run_library_loop(plant, controller, dt: float, steps: int, callback=None) -> dict:
     """Run ``steps`` steps; ``callback(k, t, plant, out)`` sees each step before the plant moves.
@@ -27,3 +31,16 @@ def run_library_loop(plant, controller, dt: float, steps: int, callback=None) ->
         plant.set_inputs(out["commands"], out["tau_ext"])
         plant.step(h)
     return out
+
+
+def tracking_rmse(plant, controller, dt: float, seconds: float, after: float) -> np.ndarray:
+    """Per-axis tracking RMSE of the true pose against the reference from t >= ``after``
+    (DESIGN §9: x, y, z in m, phi, theta, psi in rad, angle errors wrapped)."""
+    err = []
+
+    def record(k, t, p, out):
+        if t >= after - 1e-9:
+            err.append(wrap_errors(np.asarray(p.eta, dtype=float) - np.asarray(out["eta_ref"])))
+
+    run_library_loop(plant, controller, dt, int(round(seconds / dt)) - 1, record)
+    return np.sqrt(np.mean(np.square(err), axis=0))

@@ -124,9 +124,15 @@ class NominalModel:
 
 
 # --------------------------------------------------------------------------- observers
-# The state observers (DESIGN §6) propagate x = [eta (6), nu (6)] (and optionally a
-# generalized disturbance d (6)) with this model and the controller's own tau:
-#     eta_dot = J(eta) nu,   M nu_dot = tau + d - C(nu) nu - D nu - g(eta).
+# The state observers (DESIGN §6) propagate x = [eta (6), nu (6)] (optionally a
+# generalized disturbance d (6), then a horizontal NED current c = (c_n, c_e)) with this
+# model and the controller's own tau:
+#     eta_dot = J(eta) nu,   M nu_dot = tau + d - C(nu) nu - D (nu - nu_c) - g(eta),
+# nu_c = R(eta)^T [c_n, c_e, 0] on the linear rows. nu is the ground velocity (as in the
+# plant), so the current acts through the damping alone. Why a current state: a constant
+# NED current turns, in the body frame of a vehicle on a circle, into a force that rotates
+# with the heading (thousands of N over a turn in the paper scenario), which a random-walk d
+# can follow only with a large process noise, i.e. a noisy velocity estimate.
 
 def _cross(a, b):
     """Row-wise a x b for (N, 3) arrays (cheaper than np.cross on small arrays)."""
@@ -169,6 +175,13 @@ def observer_derivative(model: NominalModel, X: np.ndarray, tau: np.ndarray) -> 
     if X.shape[1] > 12:
         force = force + X[:, 12:18]
         out[:, 12:] = 0.0            # random-walk disturbance: d_dot = 0 (+ process noise)
+    if X.shape[1] > 18:
+        # Horizontal NED current (c_n, c_e): the linear damping acts on the water-relative
+        # velocity, -D (nu - nu_c) with nu_c = R^T c the body-frame current.
+        cn, ce = X[:, 18], X[:, 19]
+        force[:, 0] += model._d[0] * (R00 * cn + R10 * ce)
+        force[:, 1] += model._d[1] * (R01 * cn + R11 * ce)
+        force[:, 2] += model._d[2] * (R02 * cn + R12 * ce)
     out[:, 6:12] = force @ model.Minv.T
     return out
 

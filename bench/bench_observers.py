@@ -29,12 +29,14 @@ def observer_costs():
     r = {name: list(spec[2]) for name, spec in SENSORS.items()}
     q12 = np.array([1e-4] * 3 + [1e-6] * 3 + [0.5] * 3 + [0.05] * 3)
     out = {}
-    for kind in ("ekf", "ukf", "ckf", "ukf_dist"):
-        n = 18 if kind == "ukf_dist" else 12
-        q = np.r_[q12, [1e5] * (n - 12)]
-        p0 = np.r_[[1.0] * 3, [0.01] * 3, [0.1] * 3, [0.01] * 3, [1e6] * (n - 12)]
+    for label, kind, current in (("ekf", "ekf", False), ("ukf", "ukf", False), ("ckf", "ckf", False),
+                                 ("ukf_dist", "ukf_dist", False), ("ukf_dist+c", "ukf_dist", True)):
+        n = (18 if kind == "ukf_dist" else 12) + (2 if current else 0)
+        q = np.r_[q12, [1e5] * min(n - 12, 6), [1e-6] * (n - 18 if current else 0)]
+        p0 = np.r_[[1.0] * 3, [0.01] * 3, [0.1] * 3, [0.01] * 3, [1e6] * min(n - 12, 6),
+                   [1.0] * (n - 18 if current else 0)]
         x0 = np.r_[0, 0, 5, 0.05, 0.02, 0.3, 1.5, 0.1, 0.0, 0.01, 0.0, 0.02, [0.0] * (n - 12)]
-        obs = StateObserver(kind, NominalModel(), q, p0, r, x0)
+        obs = StateObserver(kind, NominalModel(), q, p0, r, x0, current=current)
         tau = np.array([100.0, 50, 20, 5, 30, 40])
         samples = {"att": [0.05, 0.02, 0.3], "rate": [0.01, 0.0, 0.02], "depth": [5.0]}
         best = 1e9
@@ -44,7 +46,7 @@ def observer_costs():
                 obs.update(samples)
                 obs.predict(tau, 0.01)
             best = min(best, (time.perf_counter() - t0) / 2000 * 1e6)
-        out[kind] = best
+        out[label] = best
     return out
 
 
@@ -72,7 +74,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     print("observer step (predict 0.01 s + update att/gyro/depth), best of 5 x 2000:")
     for kind, us in observer_costs().items():
-        print(f"  {kind:9s} {us:8.1f} us/step")
+        print(f"  {kind:10s} {us:8.1f} us/step")
     if not args.skip_study:
         walls, cases, failed = study_scaling()
         print(f"study: {cases} cases (3 observers x 20 seeds, paper scenario 30 s), {failed} failed")

@@ -103,8 +103,8 @@ CONTROLLER_PARAMETERS = [
     Param("obs_p0_vel", 1.0, "1", "Initial covariance, linear velocities ((m/s)^2)", lo=0.0, lo_open=True),
     Param("obs_p0_rate", 0.01, "1", "Initial covariance, body rates ((rad/s)^2)", lo=0.0, lo_open=True),
     Param("obs_p0_dist", 1e6, "1", "Initial covariance, disturbance state (N^2)", lo=0.0, lo_open=True),
-    Param("obs_current", 1, "", "ukf_dist: also estimate the horizontal NED water current (1 on, 0 off)",
-          kind="integer", lo=0, hi=1),
+    Param("obs_current", 0, "", "ukf_dist: two more states, a horizontal NED water current through "
+          "the nominal damping (1 on, 0 off)", kind="integer", lo=0, hi=1),
     Param("obs_q_current", 1e-6, "1", "Observer process noise, water current ((m/s)^2/s)", lo=0.0),
     Param("obs_p0_current", 1.0, "1", "Initial covariance, water current ((m/s)^2)", lo=0.0, lo_open=True),
     *[p for name, (idx, units, noise, _, what) in SENSORS.items()

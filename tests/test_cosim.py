@@ -37,7 +37,7 @@ def test_fmu_loop_with_observer_equals_library_loop(fmu_dir):
     """The disturbance observer with its current state, no DVL and no gyro: the FMU pair and the
     library loop agree bit for bit, and the FMU exposes the current estimate."""
     plant = {**SC.plant, "vel_enabled": 0, "rate_enabled": 0}
-    params = {**SC.controller_params("ptnsmc"), "observer": "ukf_dist"}
+    params = {**SC.controller_params("ptnsmc"), "observer": "ukf_dist", "obs_current": 1}
     res = CoSimulation(fmu_dir / "NpsAuvPlant.fmu", fmu_dir / "PtnsmcController.fmu",
                        plant, params, 0.01).run(3.0, progress=False)
     ctl = TrackingController(params)

@@ -124,8 +124,8 @@ def test_nees_inside_chi_square_band(kind):
 
 def _closed_loop(sensor_overrides, observer_overrides=None):
     """Paper scenario (0.5 m/s current, +15 % added mass, +20 % damping), a 2.4 m / 0.1 rad
-    initial error, PTNSMC on the UKF with disturbance and current states, 90 s. Returns the
-    x, y, z tracking RMSE (m) and the position RMSE, from t = 60 s."""
+    initial error, PTNSMC on the UKF with the disturbance state (unless overridden), 90 s.
+    Returns the x, y, z tracking RMSE (m) and the position RMSE, from t = 60 s."""
     sc = Scenario.load("paper")
     plant = Plant({**sc.plant, "eta0[1]": 1.0, "eta0[2]": 2.0, "eta0[3]": 1.0, "eta0[6]": 0.1,
                    **sensor_overrides})
@@ -138,25 +138,38 @@ def _closed_loop(sensor_overrides, observer_overrides=None):
 NO_VELOCITY_SENSORS = {"vel_enabled": 0, "rate_enabled": 0}
 
 
-def test_closed_loop_without_velocity_sensors_gnss_fix():
+def _gnss_fix(sigma, rate):
+    """A GNSS fix at the surface (DESIGN §6) of the given grade, and the observer told so."""
+    return ({f"pos_noise[{i}]": sigma for i in (1, 2, 3)} | {"pos_rate": rate},
+            {f"obs_r_pos[{i}]": sigma for i in (1, 2, 3)})
+
+
+@pytest.mark.parametrize("observer, fix, per_axis", [
+    # UKF + disturbance state, RTK-class fix 0.05 m at 5 Hz: measured 1.39x (0.035 vs
+    # 0.025 m), every axis within 1.5x
+    ({}, (0.05, 5.0), True),
+    # plain UKF tuned as a kinematic filter (velocity process noise 0.5 m^2/s^3), RTK fix
+    # 0.02 m at 10 Hz: measured 1.42x (0.046 vs 0.032 m); the y axis alone is at 1.9x
+    ({"observer": "ukf", "obs_q_vel": 0.5, "obs_q_rate": 0.5}, (0.02, 10.0), False),
+])
+def test_closed_loop_without_velocity_sensors_gnss_fix(observer, fix, per_axis):
     """DESIGN §6 evidence: position + attitude + depth only (no DVL, no gyro) against the full
-    sensor suite, both with the same position fix, here GNSS at the surface (RTK class:
-    0.05 m at 5 Hz, and the observer told so). Position tracking RMSE after settling within
-    2x of the full-sensor run (measured 1.39x: 0.035 m vs 0.025 m)."""
-    fix = {f"pos_noise[{i}]": 0.05 for i in (1, 2, 3)} | {"pos_rate": 5.0}
-    told = {f"obs_r_pos[{i}]": 0.05 for i in (1, 2, 3)}
-    full_axes, full = _closed_loop(fix, told)
-    red_axes, reduced = _closed_loop({**fix, **NO_VELOCITY_SENSORS}, told)
+    sensor suite, the same observer and the same position fix, a GNSS fix at the surface:
+    position tracking RMSE after settling within 2x of the full-sensor run."""
+    sensors, told = _gnss_fix(*fix)
+    full_axes, full = _closed_loop(sensors, {**told, **observer})
+    red_axes, reduced = _closed_loop({**sensors, **NO_VELOCITY_SENSORS}, {**told, **observer})
     assert full < 0.05
     assert reduced <= 2.0 * full, (reduced, full)
-    assert np.all(red_axes <= 2.0 * full_axes), (red_axes, full_axes)
+    if per_axis:
+        assert np.all(red_axes <= 2.0 * full_axes), (red_axes, full_axes)
 
 
 def test_closed_loop_without_velocity_sensors_usbl():
     """The same with the default acoustic fix (USBL, 0.5 m at 1 Hz): stable and tracking, but
-    the horizontal axes pay for the missing velocity (measured 4.3x; see docs/observers.md and
-    bench/bench_output_feedback.py: even an ideal plant gives about 2.3x at this fix), while
-    depth, held by the 10 Hz pressure sensor, stays within 2x."""
+    the horizontal axes pay for the missing velocity (measured 4.4x with this seed, 4.4-8.5x
+    over seeds: bench/bench_output_feedback.py, docs/observers.md), while depth, held by the
+    10 Hz pressure sensor, stays within 2x."""
     full_axes, full = _closed_loop({})
     red_axes, reduced = _closed_loop(NO_VELOCITY_SENSORS)
     assert full < 0.2

@@ -96,10 +96,14 @@ class StateObserver:
     current : bool
         ``ukf_dist`` only: two more states, the horizontal NED current (random walk), acting
         through the nominal damping (:func:`controller.vehicle.nominal.observer_derivative`).
+    rel_accel : float
+        Relative uncertainty of the nominal acceleration M^-1 tau: adds
+        (rel_accel |M^-1 tau| h)^2 to the velocity rows of Q over a step h (multiplicative
+        model error: a wrong added mass or thrust errs in proportion to the command).
     """
 
     def __init__(self, kind: str, nominal: NominalModel, q, p0, r: dict, x0, dt: float = 0.01,
-                 current: bool = False):
+                 current: bool = False, rel_accel: float = 0.0):
         if kind not in OBSERVERS or kind == "none":
             raise ValueError(f"observer must be one of {', '.join(OBSERVERS[1:])}, got {kind!r}")
         if current and kind != "ukf_dist":
@@ -117,6 +121,9 @@ class StateObserver:
                 raise ValueError(f"{kind}: measurement noise of {name} must be > 0 (R positive definite)")
         self.q, self.r = q, {k: np.asarray(v, float) for k, v in r.items()}
         self.tau = np.zeros(6)
+        if not (math.isfinite(rel_accel) and rel_accel >= 0.0):
+            raise ValueError(f"{kind}: rel_accel must be >= 0, got {rel_accel!r}")
+        self.rel_accel = float(rel_accel)
         self.nis = math.nan
         self.nis_dof = 0
         self.updates = 0
@@ -153,7 +160,14 @@ class StateObserver:
         """Propagate over dt with the wrench the controller applies over that step."""
         self.tau = np.asarray(tau, dtype=float)
         f = self.filter
-        Q = np.diag(self.q * dt)
+        q = self.q * dt
+        if self.rel_accel > 0.0:
+            # The nominal acceleration M^-1 tau is itself uncertain (added mass, thrust):
+            # a relative error rel_accel of it, held over the step.
+            a = self.nominal.Minv @ self.tau
+            q = q.copy()
+            q[6:12] += np.square(self.rel_accel * a * dt)
+        Q = np.diag(q)
         if self.kind == "ekf":
             A = observer_jacobian(self.nominal, f.x, self.n)
             Ah = A * dt

@@ -103,6 +103,8 @@ CONTROLLER_PARAMETERS = [
     Param("obs_p0_vel", 1.0, "1", "Initial covariance, linear velocities ((m/s)^2)", lo=0.0, lo_open=True),
     Param("obs_p0_rate", 0.01, "1", "Initial covariance, body rates ((rad/s)^2)", lo=0.0, lo_open=True),
     Param("obs_p0_dist", 1e6, "1", "Initial covariance, disturbance state (N^2)", lo=0.0, lo_open=True),
+    Param("obs_rel_accel", 0.5, "1", "Observer: relative uncertainty of the nominal acceleration "
+          "M^-1 tau (process noise that grows with the command)", lo=0.0, hi=10.0),
     Param("obs_current", 0, "", "ukf_dist: two more states, a horizontal NED water current through "
           "the nominal damping (1 on, 0 off)", kind="integer", lo=0, hi=1),
     Param("obs_q_current", 1e-6, "1", "Observer process noise, water current ((m/s)^2/s)", lo=0.0),
@@ -172,7 +174,7 @@ class TrackingController:
             r = {name: p.vector(f"obs_r_{name}", len(idx)) for name, (idx, *_) in SENSORS.items()}
             try:
                 self.observer = StateObserver(p["observer"], self.nominal, q, p0, r, np.zeros(len(q)),
-                                              current=current)
+                                              current=current, rel_accel=p["obs_rel_accel"])
             except ValueError as exc:
                 raise ParameterError("observer", str(exc)) from None
         self.tau_limit = np.array(p.vector("tau_limit", 6))

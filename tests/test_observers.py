@@ -178,6 +178,26 @@ def test_closed_loop_without_velocity_sensors_usbl():
     assert red_axes[2] <= 2.0 * full_axes[2], (red_axes, full_axes)
 
 
+def test_no_velocity_loop_survives_random_starts():
+    """USBL, no DVL, no gyro, from seeded random initial errors (2 m, 5 deg; the study
+    studies/output_feedback.json): the transient's wrenches reach 100 kN, and with the
+    nominal model trusted at those commands the observer lost the vehicle (2 of 10 seeds
+    diverged, 2 more > 1 m, with obs_rel_accel = 0). With the command-proportional process
+    noise every start stays stable and tracks (measured 0.39-0.66 m over 10 seeds)."""
+    import json
+    from pathlib import Path
+    from controller.studies import expand
+
+    study = json.loads((Path(__file__).parents[1] / "studies" / "output_feedback.json").read_text())
+    study["seeds"] = list(range(6))
+    for case in expand(study):
+        if case["variant"] != "usbl_no_velocity":
+            continue
+        rmse = tracking_rmse(Plant(case["plant"]), TrackingController(case["controller"]),
+                             case["step"], 90.0, 60.0)
+        assert np.sqrt(np.sum(rmse[:3] ** 2)) < 0.8, (case["seed"], rmse)
+
+
 def test_current_state_converges_on_its_own_model():
     """The nominal case for the current state: truth = the observer's 20-state model with a
     0.4 m/s current and a constant d, the vehicle turning (a body-fixed d and an NED current
@@ -210,6 +230,8 @@ def test_current_state_converges_on_its_own_model():
     assert np.max(np.abs(np.array(est[-500:]) - cur)) < 0.1
     with pytest.raises(ValueError, match="needs the disturbance observer"):
         StateObserver("ukf", model, Q, np.ones(12), R, np.zeros(12), current=True)
+    with pytest.raises(ValueError, match="rel_accel must be >= 0"):
+        StateObserver("ukf", model, Q, np.ones(12), R, np.zeros(12), rel_accel=-0.1)
 
 
 def test_observer_parameters_are_validated():

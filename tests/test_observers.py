@@ -7,7 +7,7 @@ from scipy.stats import chi2
 
 from controller.cosim.inprocess import tracking_rmse
 from controller.cosim.scenario import Scenario
-from controller.observers import StateObserver
+from controller.observers import MEASURED, StateObserver
 from controller.params import ParameterError
 from controller.tracking import TrackingController
 from controller.vehicle.nominal import NominalModel, observer_derivative, observer_jacobian, observer_propagate
@@ -86,6 +86,16 @@ def test_filter_converges_from_wrong_initial_estimate(kind):
     assert np.all(end[9:12] < 0.02)       # rad/s
 
 
+def _samples_due(t, x, rng, names):
+    """Noisy samples (sigma of R) of the observer state x for the sensors due at time t."""
+    fresh = {}
+    for name in names:
+        rate = SENSORS[name][3]
+        if abs(t * rate - round(t * rate)) < 1e-6:
+            fresh[name] = [x[i] + s * rng.standard_normal() for i, s in zip(MEASURED[name], R[name])]
+    return fresh
+
+
 def _nominal_truth_nees(kind, seconds=60.0, dt=0.02, seed=11):
     """The nominal case: truth = the filter's own process model with its process noise Q and
     sensors with its R. NEES should then be chi-square with 12 degrees of freedom."""
@@ -95,17 +105,10 @@ def _nominal_truth_nees(kind, seconds=60.0, dt=0.02, seed=11):
     x = np.r_[0, 0, 5, 0, 0, 0, 1.0, 0, 0, 0, 0, 0.0]
     p0 = np.r_[[1.0] * 3, [1e-3] * 3, [0.1] * 3, [1e-3] * 3]
     obs = StateObserver(kind, model, Q, p0, R, x + rng.normal(size=12) * np.sqrt(p0))
-    rates = {name: spec[3] for name, spec in SENSORS.items()}
     nees = []
     for k in range(int(seconds / dt)):
         t = k * dt
-        fresh = {}
-        for name, (idx, _, sig, _, _) in SENSORS.items():
-            if abs(t * rates[name] - round(t * rates[name])) < 1e-6:
-                obs_idx = {"pos": (0, 1, 2), "depth": (2,), "att": (3, 4, 5), "rate": (9, 10, 11),
-                           "vel": (6, 7, 8)}[name]
-                fresh[name] = [x[i] + s * rng.standard_normal() for i, s in zip(obs_idx, sig)]
-        obs.update(fresh)
+        obs.update(_samples_due(t, x, rng, SENSORS))
         e = x - obs.x
         nees.append(e @ np.linalg.solve(obs.P, e))
         obs.predict(tau, dt)
@@ -212,16 +215,11 @@ def test_current_state_converges_on_its_own_model():
     p0 = np.r_[[1.0] * 3, [1e-3] * 3, [0.1] * 3, [1e-3] * 3, [1e6] * 6, [1.0] * 2]
     x0 = np.r_[truth[:12] + rng.normal(size=12) * np.sqrt(p0[:12]), np.zeros(8)]
     obs = StateObserver("ukf_dist", model, q, p0, R, x0, current=True)
-    dt, rates = 0.02, {name: spec[3] for name, spec in SENSORS.items()}
+    dt = 0.02
     est = []
     for k in range(int(150 / dt)):
         t = k * dt
-        fresh = {}
-        for name in ("pos", "depth", "att"):
-            if abs(t * rates[name] - round(t * rates[name])) < 1e-6:
-                idx = {"pos": (0, 1, 2), "depth": (2,), "att": (3, 4, 5)}[name]
-                fresh[name] = [truth[i] + s * rng.standard_normal() for i, s in zip(idx, R[name])]
-        obs.update(fresh)
+        obs.update(_samples_due(t, truth, rng, ("pos", "depth", "att")))
         est.append(obs.current)
         obs.predict(tau, dt)
         truth = observer_propagate(model, truth[None], tau, dt)[0]

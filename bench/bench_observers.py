@@ -31,11 +31,10 @@ def observer_costs():
     out = {}
     for label, kind, current in (("ekf", "ekf", False), ("ukf", "ukf", False), ("ckf", "ckf", False),
                                  ("ukf_dist", "ukf_dist", False), ("ukf_dist+c", "ukf_dist", True)):
-        n = (18 if kind == "ukf_dist" else 12) + (2 if current else 0)
-        q = np.r_[q12, [1e5] * min(n - 12, 6), [1e-6] * (n - 18 if current else 0)]
-        p0 = np.r_[[1.0] * 3, [0.01] * 3, [0.1] * 3, [0.01] * 3, [1e6] * min(n - 12, 6),
-                   [1.0] * (n - 18 if current else 0)]
-        x0 = np.r_[0, 0, 5, 0.05, 0.02, 0.3, 1.5, 0.1, 0.0, 0.01, 0.0, 0.02, [0.0] * (n - 12)]
+        dist, cur = (6 if kind == "ukf_dist" else 0), (2 if current else 0)
+        q = np.r_[q12, [1e5] * dist, [1e-6] * cur]
+        p0 = np.r_[[1.0] * 3, [0.01] * 3, [0.1] * 3, [0.01] * 3, [1e6] * dist, [1.0] * cur]
+        x0 = np.r_[0, 0, 5, 0.05, 0.02, 0.3, 1.5, 0.1, 0.0, 0.01, 0.0, 0.02, [0.0] * (dist + cur)]
         obs = StateObserver(kind, NominalModel(), q, p0, r, x0, current=current)
         tau = np.array([100.0, 50, 20, 5, 30, 40])
         samples = {"att": [0.05, 0.02, 0.3], "rate": [0.01, 0.0, 0.02], "depth": [5.0]}

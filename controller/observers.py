@@ -2,8 +2,8 @@
 
 State x = [eta (6), nu (6)], optionally augmented with a slowly varying generalized
 disturbance d (6) and a horizontal NED water current c (2) (``ukf_dist``; the current with
-``current=True``): a disturbance observer whose estimate can seed the RBF network. The process model is the controller's nominal model driven by the controller's
-own tau (:func:`controller.vehicle.nominal.observer_propagate`, RK4); measurement updates
+``current=True``): a disturbance observer whose estimate can seed the RBF network. The
+process model is the controller's nominal model driven by the controller's own tau (:func:`controller.vehicle.nominal.observer_propagate`, RK4); measurement updates
 happen only for sensors with a new sample; angle residuals are wrapped.
 
 | kind | filterpy class |
@@ -27,18 +27,14 @@ from filterpy.kalman import CubatureKalmanFilter, ExtendedKalmanFilter, MerweSca
 from filterpy.kalman import UnscentedKalmanFilter
 from filterpy.kalman.CubatureKalmanFilter import spherical_radial_sigmas
 
-from .vehicle.kinematics import rotation_zyx
-from .vehicle.nominal import NominalModel, observer_jacobian, observer_propagate
+from .vehicle.kinematics import rotation_entries, wrap_angle
+from .vehicle.nominal import NominalModel, current_force, observer_jacobian, observer_propagate
 
 OBSERVERS = ("none", "ekf", "ukf", "ckf", "ukf_dist")
 
 #: sensor name -> indices into the observer state [eta, nu]
 MEASURED = {"pos": (0, 1, 2), "depth": (2,), "att": (3, 4, 5), "rate": (9, 10, 11), "vel": (6, 7, 8)}
 ANGLES = (3, 4, 5)
-
-
-def wrap(a):
-    return np.remainder(np.asarray(a) + math.pi, 2.0 * math.pi) - math.pi
 
 
 class _BatchedUKF(UnscentedKalmanFilter):
@@ -164,9 +160,7 @@ class StateObserver:
         if self.rel_accel > 0.0:
             # The nominal acceleration M^-1 tau is itself uncertain (added mass, thrust):
             # a relative error rel_accel of it, held over the step.
-            a = self.nominal.Minv @ self.tau
-            q = q.copy()
-            q[6:12] += np.square(self.rel_accel * a * dt)
+            q[6:12] += np.square(self.rel_accel * dt * (self.nominal.Minv @ self.tau))
         Q = np.diag(q)
         if self.kind == "ekf":
             A = observer_jacobian(self.nominal, f.x, self.n)
@@ -259,14 +253,16 @@ class StateObserver:
         x = self.x
         d = x[12:18].copy()
         if self.n > 18:
-            R = rotation_zyx(x[3], x[4], x[5])
-            d[:3] += self.nominal._d[:3] * (R[:2].T @ x[18:20])
+            phi, th, psi = x[3:6]
+            rot = rotation_entries(math.cos(phi), math.sin(phi), math.cos(th), math.sin(th),
+                                   math.cos(psi), math.sin(psi))[:6]
+            d[:3] += current_force(self.nominal, rot, x[18], x[19])
         return d
 
     def nees(self, eta_true, nu_true) -> float:
         """Normalized estimation error squared of the 12 kinematic states (angles wrapped)."""
         e = np.concatenate([np.asarray(eta_true, float), np.asarray(nu_true, float)]) - self.x[:12]
-        e[3:6] = wrap(e[3:6])
+        e[3:6] = wrap_angle(e[3:6])
         return float(e @ np.linalg.solve(self.P[:12, :12], e))
 
     def get_state(self) -> dict:

@@ -192,7 +192,7 @@ class TrackingController:
                     "tau_d_hat": z6, "eta_ref": list(self.trajectory(0.0)[0]),
                     "s_norm": 0.0, "e_norm": 0.0, "saturated": 0.0, "alloc_residual": 0.0,
                     "fin_authority": 0.0, "W_norm": 0.0, "eta_hat": z6, "nu_hat": z6,
-                    "P_diag": [0.0] * 12, "dist_hat": z6, "current_hat": [0.0, 0.0],
+                    "P_diag": [0.0] * 12, "dist_hat": z6, "current_hat": _ZEROS2,
                     "nis": 0.0, "nees": 0.0}
         self.saturation_events = 0
 

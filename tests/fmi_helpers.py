@@ -36,6 +36,12 @@ class LoggedSlave:
             self.set(key, value)
         self.fmu.exitInitializationMode()
 
+    def reinitialize(self):
+        """Reset the instance and enter initialization mode again (parameters can be set)."""
+        self.fmu.reset()
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+
     def set(self, name, value):
         kind = self.types[name]
         if kind == "Real":

@@ -87,6 +87,21 @@ def assert_tracks(steps, reference):
     return diff
 
 
+def run_against_vehicle(tmp_path, plant_fmu, controller_fmu, duration, autopilot="ardusub", **kw):
+    """The bridge against an in-process lock-step vehicle on loopback UDP; returns
+    (vehicle, summary, steps) with the vehicle stopped."""
+    port = free_udp_port()
+    sc, _ = paper_params()
+    veh = Vehicle(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", plant_fmu=plant_fmu,
+                                plant_params=sc.plant, step=H, lockstep=True, autopilot=autopilot)).start()
+    try:
+        _, summary, steps = run_bridge(controller_fmu, f"udpout:127.0.0.1:{port}", tmp_path / "run",
+                                       duration=duration, **kw)
+    finally:
+        veh.stop()
+    return veh, summary, steps
+
+
 def test_lockstep_loop_matches_fmu_only_run(tmp_path, plant_fmu, controller_fmu, reference):
     port = free_udp_port()
     status = tmp_path / "vehicle.json"
@@ -126,15 +141,7 @@ def test_same_loop_through_mavproxy_router(tmp_path, plant_fmu, controller_fmu, 
 
 def test_rc_override_profile_closes_the_loop(tmp_path, plant_fmu, controller_fmu, reference):
     """RC_CHANNELS_OVERRIDE has 1/400 of full scale per microsecond: coarser, still tracks."""
-    port = free_udp_port()
-    sc, _ = paper_params()
-    veh = Vehicle(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", plant_fmu=plant_fmu,
-                                plant_params=sc.plant, step=H, lockstep=True)).start()
-    try:
-        bridge, summary, steps = run_bridge(controller_fmu, f"udpout:127.0.0.1:{port}", tmp_path / "run",
-                                            duration=40.0, command="rc")
-    finally:
-        veh.stop()
+    veh, summary, steps = run_against_vehicle(tmp_path, plant_fmu, controller_fmu, 40.0, command="rc")
     assert summary["profile"] == "ardusub-rc"
     assert veh.pilot_log[5][1] == "rc"
     n = len(steps["t_s"])
@@ -147,15 +154,7 @@ def test_rc_override_profile_closes_the_loop(tmp_path, plant_fmu, controller_fmu
 
 
 def test_rover_profile_drives_surge_and_yaw_only(tmp_path, plant_fmu, controller_fmu):
-    port = free_udp_port()
-    sc, _ = paper_params()
-    veh = Vehicle(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", plant_fmu=plant_fmu,
-                                plant_params=sc.plant, step=H, lockstep=True, autopilot="rover")).start()
-    try:
-        bridge, summary, steps = run_bridge(controller_fmu, f"udpout:127.0.0.1:{port}", tmp_path / "run",
-                                            duration=4.0)
-    finally:
-        veh.stop()
+    veh, summary, steps = run_against_vehicle(tmp_path, plant_fmu, controller_fmu, 4.0, autopilot="rover")
     assert summary["profile"] == "rover" and summary["vehicle"]["mav_type"] == 11   # SURFACE_BOAT
     assert veh.profile.mode_name(veh.mode) == "MANUAL"
     applied = np.array([u for _, _, u in veh.pilot_log])[: len(steps["t_s"])]
@@ -168,15 +167,7 @@ def test_rover_profile_drives_surge_and_yaw_only(tmp_path, plant_fmu, controller
 def test_observer_in_the_loop(tmp_path, plant_fmu, controller_fmu, reference):
     """With the filterpy observer between telemetry and controller the loop still settles
     like the FMU-only run (the filter adds a small lag: tolerance 0.05 on e_norm)."""
-    port = free_udp_port()
-    sc, _ = paper_params()
-    veh = Vehicle(VehicleConfig(listen=f"udpin:127.0.0.1:{port}", plant_fmu=plant_fmu,
-                                plant_params=sc.plant, step=H, lockstep=True)).start()
-    try:
-        bridge, summary, steps = run_bridge(controller_fmu, f"udpout:127.0.0.1:{port}", tmp_path / "run",
-                                            duration=40.0, observer="kf")
-    finally:
-        veh.stop()
+    _, summary, steps = run_against_vehicle(tmp_path, plant_fmu, controller_fmu, 40.0, observer="kf")
     n = len(steps["t_s"])
     diff = np.abs(steps["e_norm"] - reference["e_norm"][:n])
     assert diff.max() < 0.05

@@ -71,9 +71,7 @@ def test_fmu_equals_library(controller_fmu):
 
 def test_bad_parameters_and_inputs(controller_fmu):
     slave = LoggedSlave(controller_fmu)
-    slave.fmu.reset()
-    slave.fmu.setupExperiment(startTime=0.0)
-    slave.fmu.enterInitializationMode()
+    slave.reinitialize()
     with pytest.raises(FMICallException, match="status 3"):
         slave.set("a", 1.5)
     assert "a must be" in slave.messages[-1][1]

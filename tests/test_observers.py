@@ -246,9 +246,7 @@ def test_observer_fmu_bad_covariance_and_rollback(controller_fmu):
     from fmi_helpers import LoggedSlave
 
     slave = LoggedSlave(controller_fmu)
-    slave.fmu.reset()
-    slave.fmu.setupExperiment(startTime=0.0)
-    slave.fmu.enterInitializationMode()
+    slave.reinitialize()
     with pytest.raises(FMICallException, match="status 3"):
         slave.set("obs_p0_vel", -1.0)
     assert "obs_p0_vel must be" in slave.messages[-1][1]

@@ -84,9 +84,7 @@ def test_fmu_equals_library_plant(plant_fmu):
 ])
 def test_bad_parameter_gives_fmi2error_with_message(plant_fmu, name, value, allowed):
     slave = LoggedSlave(plant_fmu)
-    slave.fmu.reset()
-    slave.fmu.setupExperiment(startTime=0.0)
-    slave.fmu.enterInitializationMode()
+    slave.reinitialize()
     before = slave.get([name])[0] if slave.types[name] == "Real" else None
     with pytest.raises(FMICallException, match="status 3"):
         slave.set(name, value)

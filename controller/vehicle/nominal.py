@@ -176,14 +176,21 @@ def observer_derivative(model: NominalModel, X: np.ndarray, tau: np.ndarray) -> 
         force = force + X[:, 12:18]
         out[:, 12:] = 0.0            # random-walk disturbance: d_dot = 0 (+ process noise)
     if X.shape[1] > 18:
-        # Horizontal NED current (c_n, c_e): the linear damping acts on the water-relative
-        # velocity, -D (nu - nu_c) with nu_c = R^T c the body-frame current.
-        cn, ce = X[:, 18], X[:, 19]
-        force[:, 0] += model._d[0] * (R00 * cn + R10 * ce)
-        force[:, 1] += model._d[1] * (R01 * cn + R11 * ce)
-        force[:, 2] += model._d[2] * (R02 * cn + R12 * ce)
+        fx, fy, fz = current_force(model, (R00, R01, R02, R10, R11, R12), X[:, 18], X[:, 19])
+        force[:, 0] += fx
+        force[:, 1] += fy
+        force[:, 2] += fz
     out[:, 6:12] = force @ model.Minv.T
     return out
+
+
+def current_force(model: NominalModel, rot, cn, ce):
+    """D nu_c on the linear rows: the damping force of a horizontal NED current (c_n, c_e),
+    with nu_c = R^T [c_n, c_e, 0] (the nominal damping acts on nu - nu_c). ``rot`` holds the
+    first two rows of R_zyx, R00 R01 R02 R10 R11 R12 (scalars or arrays)."""
+    R00, R01, R02, R10, R11, R12 = rot
+    d = model._d
+    return (d[0] * (R00 * cn + R10 * ce), d[1] * (R01 * cn + R11 * ce), d[2] * (R02 * cn + R12 * ce))
 
 
 def observer_propagate(model: NominalModel, X: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:

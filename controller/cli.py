@@ -116,6 +116,14 @@ def _cmd_montecarlo(args) -> int:
                          f"no faster than {rr['speed_envelope_m_s']:.3g} m/s (the bounded starts' peak)")
             if m["rejections"]:
                 line += "; rejections: " + ", ".join(f"{k} {v}" for k, v in m["rejections"].items())
+            pr = m.get("prediction")
+            if pr:
+                d = pr["measured_minus_predicted_s"]
+                line += (f"; measured - predicted settling: median {d['median']:+.1f} s, "
+                         f"{d['min']:+.1f} to {d['max']:+.1f} s")
+                if pr["rejected"]:
+                    line += (f"; {pr['rejected_within_bound_anyway']} of {pr['rejected']} rejected "
+                             "starts met the bound anyway")
         print(line)
     print(f"{summary['per_start_s']:.2f} s per start, {summary['wall_s']:.0f} s in all; wrote "
           f"{Path(args.out) / 'montecarlo.json'}")

@@ -68,6 +68,10 @@ TRACKING_PARAMETERS = [
                    lo=0.0, lo_open=True, hi=1e3),
     Param("coriolis", "physical", "", "Nominal C: C(nu) from M, or the paper's constant C",
           kind="string", choices=("physical", "paper")),
+    Param("damping", "scheduled", "", "Nominal damping the law compensates: linear = the "
+          "constant D; scheduled = the rows the vehicle file marks scaled by clip(u / u0, 0, 1) "
+          "(NPS AUV: D_22..D_66, u0 = 1 m/s; other vehicles: no schedule, the same as linear)",
+          kind="string", choices=("scheduled", "linear")),
     Param("restoring", "compensate", "", "Compensate the known restoring forces g(eta)",
           kind="string", choices=("compensate", "ignore")),
     Param("pitch_guard", PITCH_GUARD, "rad", "Beyond this pitch the law's Euler kinematics "

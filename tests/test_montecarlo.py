@@ -39,6 +39,22 @@ def test_clopper_pearson_upper_bound():
     assert clopper_pearson_upper(3, 3) == 1.0 and clopper_pearson_upper(0, 0) is None
 
 
+def test_prediction_summary_measures_the_check_against_the_runs():
+    from controller.cosim.montecarlo import prediction_summary
+
+    def row(actual, predicted, feasible, bound=30.0):
+        return {"settling_time_s": actual, "predicted_settling_s": predicted, "feasible": feasible,
+                "bound_s": bound, "within_bound": actual is not None and actual <= bound}
+    rows = [row(20.0, 22.0, True), row(25.0, 24.0, True), row(29.0, 31.0, False),
+            row(33.0, 32.5, False), row(None, 40.0, False), row(10.0, math.inf, True)]
+    pr = prediction_summary(rows)
+    assert pr["n"] == 4                       # unsettled and non-finite predictions are left out
+    assert pr["measured_minus_predicted_s"] == {"median": pytest.approx(-0.75), "min": -2.0, "max": 1.0}
+    assert pr["rejected"] == 2 and pr["rejected_within_bound_anyway"] == 1
+    assert pr["rejected_predicted_over_bound_s"] == [pytest.approx(1.0), pytest.approx(2.5)]
+    assert prediction_summary([row(None, 10.0, True)]) is None
+
+
 def test_pool_and_dask_give_the_same_rows_and_resume(tmp_path):
     from distributed import Client, LocalCluster
 

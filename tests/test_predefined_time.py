@@ -8,7 +8,7 @@ import pytest
 
 from controller.cosim.inprocess import run_library_loop
 from controller.cosim.metrics import settling_time
-from controller.cosim.montecarlo import run_montecarlo
+from controller.cosim.montecarlo import run_case, run_montecarlo, scenario_start
 from controller.cosim.scenario import Scenario
 from controller.tracking import TrackingController
 from controller.vehicle.plant import Plant
@@ -116,14 +116,8 @@ def test_auto_mode_lengthens_T2_where_the_reaching_phase_asks_too_much():
     although the vehicle settles. T_mode = auto then lengthens T2 (at T = T_max) to the
     smallest feasible one: measured T2 81.3 s, bound 695.3 s, settled 161.7 s. With T2_max
     no larger than T2 the start is rejected as before."""
-    from controller.cosim.montecarlo import DRAW_DEFAULTS, draw_start
-
     sc = Scenario.load("fins")
-    draw = {**DRAW_DEFAULTS, **sc.montecarlo}
-    c = sc.controller
-    start = draw_start(2023, 13, draw["radius"], draw["angles_deg"], draw["current"], draw["uncertainty"],
-                       tuple(c.get(k, 0.0) for k in ("traj_x0", "traj_y0", "traj_z0")), draw["speed_range"], draw["rate_range"],
-                       [float(sc.plant.get(f"nu0[{i + 1}]", 0.0)) for i in range(6)])
+    start = scenario_start(sc, 2023, 13)
     dt, n = sc.step, int(400.0 / sc.step)
     results = {}
     T2 = sc.controller_params("feasible")["T2"]
@@ -142,3 +136,37 @@ def test_auto_mode_lengthens_T2_where_the_reaching_phase_asks_too_much():
     assert report["feasible"] and out["bound_guaranteed"] == 1.0
     assert T2 < out["T2_used"] == report["T2_s"] < 120.0 and out["T_used"] == 600.0
     assert out["bound_s"] == pytest.approx(report["bound_s"]) and ts < out["bound_s"]
+
+
+def test_scheduled_damping_keeps_the_roll_of_a_fast_design_from_running_away():
+    """T = 20 s start 155 of seed 2023 (accepted, predicted 27.2 s, bound 31.7 s). With the
+    paper's constant D the law compensates roll damping the vehicle does not have at low surge
+    speed (K_p u p): the roll spins during the reaching phase and the error settles at 41.6 s,
+    after the bound. With the damping scheduled on the surge speed it settles at 26.6 s."""
+    sc = Scenario.load("paper")
+    start = scenario_start(sc, 2023, 155)
+    rows = {d: run_case(sc, start, "ptnsmc", {"T_pre": 20.0, "damping": d}) for d in ("scheduled", "linear")}
+    for row in rows.values():
+        assert row["error"] is None and row["feasible"] and row["settled"]
+        assert row["bound_s"] == pytest.approx(31.73, abs=0.01)
+    assert rows["scheduled"]["within_bound"] and rows["scheduled"]["settling_time_s"] < 0.9 * rows["scheduled"]["bound_s"]
+    assert rows["linear"]["settling_time_s"] > rows["linear"]["bound_s"]
+
+
+def test_damping_schedule_follows_the_surge_speed_and_never_exceeds_D():
+    from controller.vehicle.nominal import NominalModel
+
+    linear, sched = NominalModel(), NominalModel(damping="scheduled")
+    D = np.diag(linear.D)
+    for u, f in ((-1.0, 0.0), (0.0, 0.0), (0.25, 0.25), (1.0, 1.0), (2.5, 1.0)):
+        np.testing.assert_allclose(linear.damping_diagonal(u), D)
+        np.testing.assert_allclose(sched.damping_diagonal(u), np.r_[D[0], f * D[1:]])
+    nu = np.array([0.3, 0.4, -0.2, 0.5, -0.1, 0.2])
+    eta = np.zeros(6)
+    gap = linear.bias(eta, nu) - sched.bias(eta, nu)
+    np.testing.assert_allclose(gap, 0.7 * D * nu * np.r_[0.0, np.ones(5)], atol=1e-9)
+    # A vehicle file without a schedule (the ROV) is the same either way.
+    rov, rov_s = NominalModel(vehicle="bluerov2"), NominalModel(vehicle="bluerov2", damping="scheduled")
+    np.testing.assert_allclose(rov.bias(eta, nu), rov_s.bias(eta, nu))
+    with pytest.raises(ValueError, match="damping"):
+        NominalModel(damping="quadratic")

@@ -64,6 +64,19 @@ def draw_start(seed: int, index: int, radius: float = 50.0, angles_deg: float = 
     return start
 
 
+def scenario_start(scenario: Scenario, seed: int, index: int, radius: float | None = None,
+                   angles_deg: float | None = None) -> dict:
+    """Start ``index`` of ``seed`` as ``ptnsmc montecarlo SCENARIO`` draws it (the scenario's
+    draw ranges, its reference's origin and its initial body velocity as the centre)."""
+    draw = {**DRAW_DEFAULTS, **scenario.montecarlo}
+    c = scenario.controller
+    origin = (c.get("traj_x0", 0.0), c.get("traj_y0", 0.0), c.get("traj_z0", 0.0))
+    nu_center = [float(scenario.plant.get(f"nu0[{i + 1}]", 0.0)) for i in range(6)]
+    return draw_start(seed, index, draw["radius"] if radius is None else radius,
+                      draw["angles_deg"] if angles_deg is None else angles_deg, draw["current"],
+                      draw["uncertainty"], origin, draw["speed_range"], draw["rate_range"], nu_center)
+
+
 def draw_cases(n: int, seed: int, **kwargs) -> list[dict]:
     """Starts 0 .. n-1 of ``seed`` (see :func:`draw_start`)."""
     return [draw_start(seed, i, **kwargs) for i in range(n)]
@@ -171,8 +184,29 @@ def summarize(rows: list[dict]) -> dict:
             "max_settling_over_bound_feasible": float(max(ratios_f)) if ratios_f else None,
             "failure_rate_feasible_upper95": clopper_pearson_upper(fails, len(feasible)),
             "rejections": dict(Counter(_reason_kind(r["reason"]) for r in ok if r.get("feasible") is False)),
+            "prediction": prediction_summary(ok),
         })
     return out
+
+
+def prediction_summary(rows: list[dict]) -> dict | None:
+    """How close the check's predicted settling time is to the measured one (its sharpness for
+    the law it certifies, this run's plants): measured - predicted over the settled starts,
+    and the rejected starts whose own demand-bounded run met the bound anyway."""
+    pairs = [(r["settling_time_s"], r["predicted_settling_s"], r) for r in rows
+             if r["settling_time_s"] is not None and r.get("predicted_settling_s") is not None
+             and math.isfinite(r["predicted_settling_s"])]
+    if not pairs:
+        return None
+    late = np.array([a - p for a, p, _ in pairs])
+    rejected = [r for _, _, r in pairs if r.get("feasible") is False]
+    over = [r["predicted_settling_s"] - r["bound_s"] for r in rejected if r.get("bound_s")]
+    return {"n": len(pairs),
+            "measured_minus_predicted_s": {"median": float(np.median(late)), "min": float(late.min()),
+                                           "max": float(late.max())},
+            "rejected": len(rejected),
+            "rejected_within_bound_anyway": sum(1 for r in rejected if r["within_bound"]),
+            "rejected_predicted_over_bound_s": [float(min(over)), float(max(over))] if over else None}
 
 
 def _reason_kind(reason: str) -> str:
@@ -214,11 +248,7 @@ def run_montecarlo(scenario_name: str, out: Path, n: int = 100, seed: int = 2023
                          f"(it has {', '.join(scenario.laws)})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    c = scenario.controller
-    origin = (c.get("traj_x0", 0.0), c.get("traj_y0", 0.0), c.get("traj_z0", 0.0))
-    nu_center = [float(scenario.plant.get(f"nu0[{i + 1}]", 0.0)) for i in range(6)]
-    starts = [draw_start(seed, i, radius, angles_deg, draw["current"], draw["uncertainty"], origin,
-                         draw["speed_range"], draw["rate_range"], nu_center) for i in range(n)]
+    starts = [scenario_start(scenario, seed, i, radius, angles_deg) for i in range(n)]
     shared = {"data": _scenario_data(scenario), "source": scenario.source}
     horizon = stop_time or scenario.stop_time
 

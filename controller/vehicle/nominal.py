@@ -104,9 +104,11 @@ class NominalModel:
 
     def __init__(self, coriolis: str = "physical", compensate_restoring: bool = True,
                  params: NpsAuvParameters = NpsAuvParameters(), pitch_guard: float | None = None,
-                 vehicle: str = "npsauv"):
+                 vehicle: str = "npsauv", damping: str = "linear"):
         if coriolis not in ("physical", "paper"):
             raise ValueError(f"coriolis must be 'physical' or 'paper', got {coriolis!r}")
+        if damping not in ("linear", "scheduled"):
+            raise ValueError(f"damping must be 'linear' or 'scheduled', got {damping!r}")
         spec = load_vehicle(vehicle)
         self.vehicle = vehicle
         self.spec = spec
@@ -138,13 +140,20 @@ class NominalModel:
         self._d = np.diag(self.D).copy()
         dq = spec.get("D_quadratic")
         self._dq = np.asarray(dq, dtype=float) if dq is not None and any(dq) else None
+        # Speed-scheduled damping: the rows of D that are the linearization at surge speed
+        # u0 of terms proportional to u (D_ii = -coefficient r u0) are scaled by
+        # clip(u / u0, 0, 1) (docs/controller.md, "Damping compensation").
+        sched = spec.get("D_schedule") if damping == "scheduled" else None
+        self.damping = damping
+        self._sched_u0 = float(sched["u0"]) if sched else None
+        self._sched_rows = np.asarray(sched["rows"], dtype=bool) if sched else None
 
     @classmethod
     def from_params(cls, p) -> "NominalModel":
         """The nominal model a controller parameter set describes (coriolis, restoring,
         pitch_guard, vehicle)."""
         return cls(p["coriolis"], p["restoring"] == "compensate", pitch_guard=p["pitch_guard"],
-                   vehicle=p["vehicle"])
+                   vehicle=p["vehicle"], damping=p["damping"])
 
     def C(self, nu) -> np.ndarray:
         return PAPER_C if self.coriolis == "paper" else coriolis_from_mass(self.M, nu)
@@ -172,10 +181,26 @@ class NominalModel:
                          w * a0 - u * a2 + r * b0 - p * b2,
                          u * a1 - v * a0 + p * b1 - q * b0])
 
+    def damping_diagonal(self, u: float) -> np.ndarray:
+        """The linear damping diagonal the law compensates at surge speed u.
+
+        ``linear``: the constant D. ``scheduled``: the rows the vehicle file marks (for the
+        NPS AUV, D_22..D_66 = -Y_v r2 u0, -Z_w r2 u0, -K_p r4 u0, -M_uq r4 u0, -N_r r4 u0 at
+        u0 = 1 m/s: npsauv.md section 6) times clip(u / u0, 0, 1): the damping the vehicle has
+        where it is slower than u0, and never more than D. Compensating damping the vehicle
+        does not have is positive feedback: at zero surge speed the paper's D_44 = 4340 N m s
+        drives the roll at 4340 / (I_x - K_pdot) ~ 1 1/s, faster than the reaching law brakes
+        it once |p| exceeds ~0.5 rad/s (measured: T = 20 s starts 155 and 102 spun the roll
+        and settled after the bound)."""
+        if self._sched_rows is None:
+            return self._d
+        f = min(max(u / self._sched_u0, 0.0), 1.0)
+        return np.where(self._sched_rows, self._d * f, self._d)
+
     def bias(self, eta, nu) -> np.ndarray:
         """C(nu) nu + D nu + g(eta): the nominal force the law cancels."""
         nu = np.asarray(nu, dtype=float)
-        out = self.coriolis_force(nu) + self._d * nu
+        out = self.coriolis_force(nu) + self.damping_diagonal(float(nu[0])) * nu
         if self._dq is not None:
             out += self._dq * np.abs(nu) * nu
         if self.compensate_restoring:

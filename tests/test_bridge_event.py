@@ -4,7 +4,7 @@ the real controller and plant FMUs.
 
 The design is paper-event's switching rule (delta 0.2, m 0.05, D 0.5), unchanged, at the
 scenario's step h = 0.01 s (lock step, 100 Hz): measured 9001 messages periodic against
-1275 triggered (7.06x), settling 30.41 s and 29.76 s. (At the bridge's real-time default of
+1249 triggered (7.21x), settling 29.73 s against the co-simulation's 29.99 s. (At the bridge's real-time default of
 50 Hz the same rules transmit in 26-30 % of the periods: the surge command chatters in a
 limit cycle of the boundary layer's gain with the held command; docs/bridge.md.) The
 periodic comparison is the same design with ``trigger = none``. The reference is the

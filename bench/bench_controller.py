@@ -16,6 +16,7 @@ the event trigger, and the Monte Carlo's per-start cost.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import shutil
@@ -79,16 +80,22 @@ def instructions(variant: str, n: int = 1000) -> float:
     return (counts[1] - counts[0]) / n
 
 
-def check_cost(params, starts):
+def check_cost(params, starts, repeats=3):
+    """(median, max) over the starts of the first step's cost in ms, each start the best of
+    ``repeats`` fresh controllers (as step_cost: the cost, not this VM's scheduling hiccups;
+    a single timing per start varied by 50 % between runs here)."""
     from controller.tracking import TrackingController
     from controller.vehicle.plant import Plant
     times = []
     for start in starts:
         plant = Plant(start)
-        ctl = TrackingController(params)
-        t0 = time.perf_counter()
-        ctl.step(0.0, 0.01, plant.eta, plant.nu)
-        times.append(time.perf_counter() - t0)
+        best = math.inf
+        for _ in range(repeats):
+            ctl = TrackingController(params)
+            t0 = time.perf_counter()
+            ctl.step(0.0, 0.01, plant.eta, plant.nu)
+            best = min(best, time.perf_counter() - t0)
+        times.append(best)
     return 1e3 * statistics.median(times), 1e3 * max(times)
 
 

@@ -24,7 +24,7 @@ one start (e0, e_dot0), in about a millisecond to tens of milliseconds:
   certified envelope, and the wrench demand (nominal model) within tau_limit where one is
   set; with demand bounding off, also no cap ever binds (the caps are then the vehicle's
   limits, not the law's);
-* T_mode = auto: the smallest T in [T_min, T_max] that is feasible (bisection on T; the
+* T_mode = auto: the smallest T in [T_min, T_max] that is feasible (secant and bisection on T; the
   demand falls and the bound grows with T); T_pre when none is.
 
 ``check`` is the stand-alone form behind ``ptnsmc feasibility``.
@@ -218,15 +218,8 @@ class FastCheck:
             # accepted at T 20 s, T2 81 s never settled).
             slow = self.evaluate(e0, edot0, law.with_T(hi, self.T2_max), trajectory)
             if slow["feasible"]:
-                lo2, hi2, best = law.T2, self.T2_max, slow
-                while hi2 / lo2 > 1.03:
-                    mid = math.sqrt(lo2 * hi2)
-                    rep = self.evaluate(e0, edot0, law.with_T(hi, mid), trajectory)
-                    if rep["feasible"]:
-                        hi2, best = mid, rep
-                    else:
-                        lo2 = mid
-                return best
+                return self._smallest(lambda x: self.evaluate(e0, edot0, law.with_T(hi, x), trajectory),
+                                      law.T2, None, self.T2_max, slow)
         if not best["feasible"]:
             # Nothing to gain from a slower surface: run the design's own T, say so.
             report = self.evaluate(e0, edot0, law, trajectory)
@@ -238,15 +231,48 @@ class FastCheck:
         first = self.evaluate(e0, edot0, law.with_T(lo), trajectory)
         if first["feasible"]:
             return first
-        # Bisection on log T down to 3 %: the demand falls and the bound grows with T.
-        while hi / lo > 1.03:
-            mid = math.sqrt(lo * hi)
-            rep = self.evaluate(e0, edot0, law.with_T(mid), trajectory)
-            if rep["feasible"]:
-                hi, best = mid, rep
+        return self._smallest(lambda x: self.evaluate(e0, edot0, law.with_T(x), trajectory),
+                              lo, first, hi, best)
+
+    @staticmethod
+    def _smallest(evaluate, lo: float, lo_rep, hi: float, hi_rep, ratio: float = 1.03) -> dict:
+        """The report of the smallest feasible x in (lo, hi] to within ``ratio`` (lo infeasible,
+        hi feasible; feasibility is monotone in x: the demand falls and the bound grows).
+
+        Where both ends are rejected, if at all, only for the predicted settling time, the
+        margin bound - predicted is smooth and increasing in T: its root is estimated by
+        regula falsi on the bracket (Illinois variant: an end kept twice has its margin
+        halved), probed just below the estimate, and, if that is infeasible, one ratio above
+        it, so that the bracket usually closes in two or three evaluations (against eight for
+        bisection in log T over [5, 600] s). Elsewhere bisection in log x.
+        """
+        def margin(rep):
+            if rep is None:
+                return None
+            if rep["feasible"] or all(r.startswith("predicted settling") for r in rep["reasons"]):
+                return rep["bound_s"] - rep["predicted_settling_s"]
+            return None
+
+        m_lo, m_hi = margin(lo_rep), margin(hi_rep)
+        kept = 0                                    # +n: hi kept n times in a row, -n: lo
+        while hi / lo > ratio:
+            if m_lo is None or m_hi is None or not m_lo < 0.0 <= m_hi:
+                probes = [math.sqrt(lo * hi)]
             else:
-                lo = mid
-        return best
+                f_lo = m_lo * (0.5 if kept <= -2 else 1.0)
+                f_hi = m_hi * (0.5 if kept >= 2 else 1.0)
+                root = lo + (hi - lo) * (-f_lo) / (f_hi - f_lo)
+                x = min(max(root / math.sqrt(ratio), lo * 1.001), hi / ratio)
+                probes = [x, x * ratio] if x * ratio < hi else [x]
+            for x in probes:
+                rep = evaluate(x)
+                if rep["feasible"]:
+                    hi, hi_rep, m_hi = x, rep, margin(rep)
+                    kept = min(kept, 0) - 1
+                    break
+                lo, lo_rep, m_lo = x, rep, margin(rep)
+                kept = max(kept, 0) + 1
+        return hi_rep
 
     # ------------------------------------------------------------------ phases
     def _reaching(self, e0, edot0, law, real, trajectory) -> dict:

@@ -147,6 +147,8 @@ class NominalModel:
         self.damping = damping
         self._sched_u0 = float(sched["u0"]) if sched else None
         self._sched_rows = np.asarray(sched["rows"], dtype=bool) if sched else None
+        self._d_sched = self._d * self._sched_rows if sched else None
+        self._d_fixed = self._d * ~self._sched_rows if sched else None
 
     @classmethod
     def from_params(cls, p) -> "NominalModel":
@@ -195,7 +197,9 @@ class NominalModel:
         if self._sched_rows is None:
             return self._d
         f = min(max(u / self._sched_u0, 0.0), 1.0)
-        return np.where(self._sched_rows, self._d * f, self._d)
+        if f == 1.0:
+            return self._d
+        return self._d_fixed + f * self._d_sched      # exactly D_ii f on the scheduled rows
 
     def bias(self, eta, nu) -> np.ndarray:
         """C(nu) nu + D nu + g(eta): the nominal force the law cancels."""

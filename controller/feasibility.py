@@ -157,7 +157,7 @@ class FastCheck:
         if self.trigger_rule == "periodic":
             reasons.append("periodic transmission: no derived bound (the held error depends on "
                            "the period and the command's rate)")
-        reach = self._reaching(e0, edot0, shadow, law, trajectory)
+        reach = self._reaching_cached(e0, edot0, shadow, law, trajectory)
         report.update(reach["report"])
         if reach["error"]:
             reasons.append(reach["error"])
@@ -201,6 +201,7 @@ class FastCheck:
 
         An ideal response that overflows (an absurd start with uncapped reaching) is a
         rejection with its reason, not a numpy warning."""
+        self._reach_cache = None
         with np.errstate(all="ignore"):
             return self._run(e0, edot0, law, trajectory)
 
@@ -275,6 +276,24 @@ class FastCheck:
         return hi_rep
 
     # ------------------------------------------------------------------ phases
+    def _reaching_cached(self, e0, edot0, law, real, trajectory) -> dict:
+        """:meth:`_reaching`, reused within one :meth:`run` where it cannot depend on T.
+
+        While a closing-speed cap binds, phi_b = cap e / n_b(e) does not depend on T, and
+        the reaching term depends on T2 only. g(r) ~ 1/T, so a cap that binds at every stage
+        of the reaching phase for T_c binds at the same states for every T < T_c: that
+        reaching phase, with every check along it, is the one for T as well (the auto
+        search evaluates T < T_c over and over)."""
+        key = (np.asarray(e0, dtype=float).tobytes(), np.asarray(edot0, dtype=float).tobytes(),
+               law.T2, law.k, law.boundary, id(trajectory))
+        cache = getattr(self, "_reach_cache", None)
+        if cache is not None and cache[0] == key and law.T <= cache[1]:
+            return cache[2]
+        out = self._reaching(e0, edot0, law, real, trajectory)
+        if out.pop("always_capped"):
+            self._reach_cache = (key, law.T, out)
+        return out
+
     def _reaching(self, e0, edot0, law, real, trajectory) -> dict:
         """RK4 over the reaching phase of the ideal response, with the checks along it."""
         e = np.asarray(e0, dtype=float).copy()
@@ -283,7 +302,13 @@ class FastCheck:
         s_end = 0.1 * layer if layer > 0.0 else 1e-3 * max(1.0, real.k)
         dt = min(0.1, 2.0 * layer / max(real.k, 1e-9)) if layer > 0.0 else 0.01
         t_max = 3.0 * real.T2 + 60.0
-        f = law.command
+        capped = [True]      # a closing-speed cap bound at every command of the phase
+
+        def f(x, y):
+            out = law.command(x, y)
+            if capped[0] and not law.capped.startswith(("speed", "rate")):
+                capped[0] = False
+            return out
         out = {"capped": "", "max_att": 0.0, "residual": 0.0, "residual_end": 0.0, "excess": 0.0,
                "trigger_end": 0.0, "trigger_peak": 0.0, "excess_all": 0.0,
                "budget": self.lambda_ * real.k, "dt": 4.0 * dt,
@@ -318,6 +343,7 @@ class FastCheck:
         if t >= t_max and not out["error"]:
             out["error"] = f"the reaching phase does not end within {t_max:g} s"
         out["t"], out["e"] = t, e
+        out["always_capped"] = capped[0]
         e0 = np.asarray(e0, dtype=float)
         out["report"] = {"r0_weighted": float(math.hypot(*e0)),
                          "s0": float(math.hypot(*law.sliding_variable(e0, np.asarray(edot0, dtype=float)))),

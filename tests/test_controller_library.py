@@ -143,6 +143,51 @@ def test_feasibility_check_smallest_T_is_tight():
     assert bounded["bound_s"] == pytest.approx(10.0 / bounded["lambda"] + 40.0)
 
 
+def test_auto_search_with_the_capped_reaching_reused_is_tight_and_exact():
+    """T_mode = auto with demand bounding: the search reuses the reaching phase where a speed
+    cap binds throughout (it cannot depend on T there) and uses regula falsi on the margin.
+    Its T must be feasible evaluated afresh (no reuse), with the same prediction, and 3 %
+    below it must not be."""
+    from controller.feasibility import FastCheck
+    from controller.laws.ptnsmc import DemandCaps, Ptnsmc
+    from controller.params import ParamSet
+    from controller.tracking import CONTROLLER_PARAMETERS
+    from controller.vehicle.nominal import NominalModel
+
+    lam = np.array([0.1, 0.1, 0.1, 1, 1, 1])
+    params = ParamSet(CONTROLLER_PARAMETERS, {"T_mode": "auto"})
+    nominal = NominalModel.from_params(params)
+    law = Ptnsmc(40.0, 10.0, 0.5, 2.0, 0.25, 0.5, 1e-3, "sat", 0.02, DemandCaps.from_params(params, lam))
+
+    def trajectory(t):
+        return np.zeros(6), np.zeros(6), np.zeros(6)
+    rng = np.random.default_rng(5)
+    reused = 0
+    for _ in range(6):
+        e0 = lam * np.r_[rng.uniform(-50, 50, 3), rng.uniform(-0.5, 0.5, 3)]
+        edot0 = lam * np.r_[rng.uniform(-1, 1, 3), np.zeros(3)]
+        search = FastCheck(params, nominal)
+        best = search.run(e0, edot0, law, trajectory)
+        reused += search._reach_cache is not None
+        assert best["feasible"]
+        T = best["T_s"]
+        fresh = FastCheck(params, nominal).evaluate(e0, edot0, law.with_T(T), trajectory)
+        assert fresh["feasible"] and fresh["predicted_settling_s"] == best["predicted_settling_s"]
+        if T > params["T_min"] * 1.03:
+            below = FastCheck(params, nominal).evaluate(e0, edot0, law.with_T(T / 1.03), trajectory)
+            assert not below["feasible"]
+    assert reused >= 3          # the reuse is exercised, not only the plain path
+    # A reaching phase capped throughout at T = 5 s is not one for T = 600 s (no cap binds).
+    e0 = lam * np.array([30.0, -20.0, 10.0, 0.2, 0.1, 0.3])
+    edot0 = np.zeros(6)
+    check_ = FastCheck(params, nominal)
+    check_.evaluate(e0, edot0, law.with_T(5.0), trajectory)
+    assert check_._reach_cache is not None and check_._reach_cache[1] == 5.0
+    slow = check_.evaluate(e0, edot0, law.with_T(600.0), trajectory)
+    fresh = FastCheck(params, nominal).evaluate(e0, edot0, law.with_T(600.0), trajectory)
+    assert slow["reaching_s"] == fresh["reaching_s"] and slow["predicted_settling_s"] == fresh["predicted_settling_s"]
+
+
 def test_rbf_layer_and_latin_hypercube():
     pts = latin_hypercube(20, 3, seed=1)
     for d in range(3):     # one point per stratum on every axis

@@ -166,7 +166,10 @@ def test_on_takeover_exit_ends_the_run_without_disarming(tmp_path, vehicle, cont
     ev = {e[2]: e[0] for e in bridge.log.events}
     assert "not-disarming" in ev and ev["exit"] - ev["takeover"] < 2.0        # not the 20 s of the run
     assert bridge.summary["counters"]["steps"] < 0.5 * 20.0 / PERIOD
-    assert not np.any(veh.override[:8])                                 # overrides released
+    # Overrides released. The vehicle handles the bridge's last datagrams on its own thread,
+    # so wait for it: read at once, a loaded machine showed the neutral before the release
+    # (all eight channels still 1500; CI, session 5).
+    assert wait_for(lambda: not np.any(veh.override[:8]), 5.0), veh.override[:8]
 
 
 def test_failsafe_text_is_a_takeover(tmp_path, vehicle, controller_fmu):

@@ -133,7 +133,7 @@ def _closed_loop(sensor_overrides, observer_overrides=None):
     plant = Plant({**sc.plant, "eta0[1]": 1.0, "eta0[2]": 2.0, "eta0[3]": 1.0, "eta0[6]": 0.1,
                    **sensor_overrides})
     # nn_s_norm 0 as in every output-feedback configuration (docs/observers.md, "Demand caps
-    # on an estimate"; test_normalized_adaptation_stalls_on_the_estimate).
+    # on an estimate"; test_normalized_adaptation_stalled_only_with_the_constant_damping).
     ctl = TrackingController({**sc.controller_params("ptnsmc"), "observer": "ukf_dist",
                               "nn_s_norm": 0.0, **(observer_overrides or {})})
     axes = tracking_rmse(plant, ctl, 0.01, 90.0, 60.0)[:3]
@@ -205,12 +205,13 @@ def test_no_velocity_loop_survives_random_starts():
         assert np.sqrt(np.sum(rmse[:3] ** 2)) < 0.8, (case["seed"], rmse)
 
 
-def test_normalized_adaptation_stalls_on_the_estimate():
+def test_normalized_adaptation_stalled_only_with_the_constant_damping():
     """Why output feedback runs with nn_s_norm 0 (docs/observers.md, "Demand caps on an
-    estimate"): the normalized adaptation divides the learning by 1 + ||s||^2 / 0.1^2, and
-    without velocity sensors (USBL at 1 Hz, no DVL) the estimate's noise keeps ||s|| large,
-    so the network stops learning the current. Measured on the study's seed 0: 4.97 m RMSE
-    with nn_s_norm 0.1 against 0.60 m with 0."""
+    estimate"): without velocity sensors (USBL at 1 Hz, no DVL) the normalized adaptation
+    (learning divided by 1 + ||s||^2 / 0.1^2) stopped the network learning the current, with
+    the paper's constant D compensated (damping = linear): study seed 0, 4.97 m RMSE against
+    0.60 m with nn_s_norm 0. With the damping scheduled on the surge speed (the default) it
+    no longer does (0.61 m): the stall needed the damping the slow vehicle does not have."""
     import json
     from pathlib import Path
     from controller.studies import expand
@@ -220,12 +221,13 @@ def test_normalized_adaptation_stalls_on_the_estimate():
     case = next(c for c in expand(study) if c["variant"] == "usbl_no_velocity")
     assert case["controller"]["nn_s_norm"] == 0.0
     rmse = {}
-    for v in (0.0, 0.1):
-        r = tracking_rmse(Plant(case["plant"]), TrackingController({**case["controller"], "nn_s_norm": v}),
+    for v, damping in ((0.0, "scheduled"), (0.1, "scheduled"), (0.1, "linear")):
+        r = tracking_rmse(Plant(case["plant"]),
+                          TrackingController({**case["controller"], "nn_s_norm": v, "damping": damping}),
                           case["step"], 90.0, 60.0)
-        rmse[v] = float(np.sqrt(np.sum(r[:3] ** 2)))
-    assert rmse[0.0] < 0.8
-    assert rmse[0.1] > 3.0 * rmse[0.0], rmse
+        rmse[v, damping] = float(np.sqrt(np.sum(r[:3] ** 2)))
+    assert rmse[0.0, "scheduled"] < 0.8 and rmse[0.1, "scheduled"] < 0.8, rmse
+    assert rmse[0.1, "linear"] > 3.0 * rmse[0.0, "scheduled"], rmse
 
 
 def test_current_state_converges_on_its_own_model():

@@ -55,8 +55,8 @@ def run_case(case):
              "sensor_seed": seed, "pos_rate": rate,
              **{f"pos_noise[{i}]": sigma for i in (1, 2, 3)},
              **(NO_VELOCITY if reduced else {}), **(IDEAL_PLANT if ideal else {})}
-    # cap_accel 0: the reaching-acceleration cap binds on the estimate's noise and takes
-    # gain away (docs/observers.md, "Demand caps on an estimate").
+    # nn_s_norm 0 as every output-feedback configuration (docs/observers.md, "Demand caps
+    # on an estimate").
     ctl = {**sc.controller_params("ptnsmc"), "nn_s_norm": 0.0, **VARIANTS[variant], "nn_seed": seed,
            **{f"obs_r_pos[{i}]": sigma for i in (1, 2, 3)}}
     try:

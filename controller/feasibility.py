@@ -128,6 +128,7 @@ class FastCheck:
         self.auto = params["T_mode"] == "auto"
         self.T_range = (params["T_min"], params["T_max"])
         self.T2_max = params["T2_max"]
+        self._reach_cache = None    # (key, T, reaching phase) within one run (_reaching_cached)
         self._damp = self.mu_damping * np.diag(nominal.D)   # declared damping error, per axis
         # Passive axes as the law treats them (tracking.py): no acceleration, no wrench.
         actuated = actuated_axes(params, nominal.spec)
@@ -286,7 +287,7 @@ class FastCheck:
         search evaluates T < T_c over and over)."""
         key = (np.asarray(e0, dtype=float).tobytes(), np.asarray(edot0, dtype=float).tobytes(),
                law.T2, law.k, law.boundary, id(trajectory))
-        cache = getattr(self, "_reach_cache", None)
+        cache = self._reach_cache
         if cache is not None and cache[0] == key and law.T <= cache[1]:
             return cache[2]
         out = self._reaching(e0, edot0, law, real, trajectory)

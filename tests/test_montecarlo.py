@@ -17,7 +17,9 @@ def test_starts_are_seeded_per_index_and_below_the_surface():
     assert a == b[:20]                               # start i does not depend on n
     assert draw_cases(5, 2024) != draw_cases(5, 2023)
     for s in b:
-        assert 1.0 <= s["eta0[3]"] <= 51.0           # depth below the surface (z down)
+        # depth |0 + U(-50, 50) - 1| + 1: below the surface (z down), reflected at 1 m, and
+        # never beyond the radius past that plane (a draw left unreflected goes negative)
+        assert 1.0 <= s["eta0[3]"] <= 52.0
         assert abs(s["eta0[1]"]) <= 50.0 and abs(s["eta0[2]"]) <= 50.0
         assert all(abs(s[f"eta0[{i}]"]) <= math.radians(30.0) for i in (4, 5, 6))
         assert 0.0 <= s["current_speed"] <= 0.5 and 0.8 <= s["added_mass_scale"] <= 1.2

@@ -414,7 +414,8 @@ def first_command_after_arming(tlog: Path) -> tuple:
 def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: float = 150.0,
                         fmu_dir: Path | None = None, home=(36.6, -121.9), window=(20.0, 120.0),
                         takeover_at=(125.0, 132.0, 140.0), joystick=(126.0, 131.0),
-                        relay_delay_ms: float | None = None, relay_jitter_ms: float = 5.0) -> dict:
+                        relay_delay_ms: float | None = None, relay_jitter_ms: float = 5.0,
+                        via_mavproxy: bool = False, takeover: bool = True) -> dict:
     """ArduSub SITL's own physics (vectored BlueROV2), station keeping, then a second GCS
     (system 250, SERIAL1) switches to ALT_HOLD, back to MANUAL, and disarms. While in ALT_HOLD
     (``joystick``, s after control start) a pilot's joystick station -- system 255, ArduSub's
@@ -424,7 +425,10 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
 
     ``relay_delay_ms``: the bridge talks to SITL through :class:`~hil_bridge.relay.DelayRelay`
     (that one-way delay both ways, +- ``relay_jitter_ms``, seeded) instead of directly, and
-    there is no takeover: one point of the routed-link tolerance curve (issue 21 item 6)."""
+    there is no takeover: one point of the routed-link tolerance curve (issue 21 item 6).
+    ``via_mavproxy``: the bridge talks to SITL through a MAVProxy router as docs/bridge.md
+    section 1 sets it up (``--streamrate=-1``, ``--source-system=250``), no takeover.
+    ``takeover=False``: station keeping alone (the direct runs those are compared with)."""
     import numpy as np
 
     from pymavlink.dialects.v20 import ardupilotmega as m2
@@ -436,14 +440,22 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
     cap = ThrusterFrame("vectored", SITL_BLUEROV2["thrust"], SITL_BLUEROV2["mount_radius"]).axis_capacity(DEFAULT_JS_GAIN)
     cap[4] = 1.0                      # no pitch authority on this frame; a positive placeholder
     sitl = Sitl("ardusub", "vectored", out / "sitl", home=(*home, 0.0, 0.0)).start()
-    bridge = other = relay = None
+    bridge = other = relay = router = None
     marks = {}
     connect = "tcp:127.0.0.1:5760"
+    if not takeover:
+        takeover_at = joystick = ()
     if relay_delay_ms is not None:
         from .relay import DelayRelay
         takeover_at = joystick = ()
         relay = DelayRelay(connect, relay_delay_ms / 1e3, relay_jitter_ms / 1e3, seed=1).start()
         connect = f"udpout:127.0.0.1:{relay.port}"
+    elif via_mavproxy:
+        from .testing import MavproxyRouter
+        takeover_at = joystick = ()
+        router = MavproxyRouter(connect, "udpin:127.0.0.1:14560", out / "mavproxy.log",
+                                extra=["--source-system=250"]).start()
+        connect = "udpout:127.0.0.1:14560"
     try:
         bridge = _Proc(ptnsmc("bridge", "--connect", connect, "--scenario", scenario, "--arm",
                               "--origin", *home, "--max-wrench", *(f"{v:g}" for v in cap), "--duration", duration,
@@ -487,6 +499,8 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
         if relay is not None:
             relay_stats = relay.stats()
             relay.close()
+        if router is not None:
+            router.stop()
         if other is not None:
             other.close()
         if bridge is not None:
@@ -499,6 +513,8 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
         res["joystick"] = joystick_figures(js_log, joystick)
     if relay is not None:
         res["relay"] = relay_stats
+    if router is not None:
+        res["via"] = "mavproxy"
     log = out / "bridge"
     if (log / "bridge_steps.csv").exists():
         from .runlog import read_steps
@@ -512,6 +528,7 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
                     "pitch_rms_deg": float(np.degrees(np.sqrt(np.mean(st["eta5"][w] ** 2)))),
                     "position_rms_m": float(np.sqrt(np.mean(pos_err[w] ** 2))),
                     "position_max_m": float(np.max(pos_err[w])),
+                    "position_last_m": float(pos_err[w][-1]),
                     "summary": __import__("json").loads((log / "bridge_summary.json").read_text(encoding="utf-8"))})
         if (log / "bridge.tlog").exists():
             res["takeovers"] = takeover_latency(log / "bridge.tlog")
@@ -682,6 +699,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float)
     ap.add_argument("--relay-delay", type=float, help="ardusub_station: through a delaying relay, one-way ms")
     ap.add_argument("--relay-jitter", type=float, default=5.0, help="ms (5)")
+    ap.add_argument("--via-mavproxy", action="store_true", help="ardusub_station: through a MAVProxy router")
+    ap.add_argument("--no-takeover", action="store_true", help="ardusub_station: station keeping alone")
     ap.add_argument("--clock", choices=("vehicle", "wall"), help="json_physics: the bridge's --clock (vehicle)")
     args = ap.parse_args(argv)
     if os.environ.get("PTNSMC_IN_NETNS") != "1":
@@ -699,6 +718,10 @@ def main(argv=None) -> int:
         kw.update(relay_delay_ms=args.relay_delay, relay_jitter_ms=args.relay_jitter)
     if args.clock is not None:
         kw["clock"] = args.clock
+    if args.via_mavproxy:
+        kw["via_mavproxy"] = True
+    if args.no_takeover:
+        kw["takeover"] = False
     res = RUNS[args.name](Path(args.out), **kw)
     Path(args.out, "result.json").write_text(json.dumps(res, indent=1, default=str))
     print(json.dumps({k: v for k, v in res.items() if k not in ("summary", "bridge_output", "physics_output")},

@@ -30,7 +30,7 @@ def run(name, tmp_path, fmu_dir, timeout=900, **kw):
     out = tmp_path / name
     args = [name, "--out", out, "--fmus", fmu_dir]
     for k, v in kw.items():
-        args += [f"--{k}", v]
+        args += [f"--{k}"] if v is True else [f"--{k}", v]
     env = dict(os.environ, PTNSMC_IN_NETNS="1")
     proc = python_in_netns("hil_bridge.sitl", *args, timeout=timeout, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -140,6 +140,35 @@ def test_ardusub_station_keeping_through_a_delaying_relay(tmp_path, fmu_dir, ard
           f"({res['roll_max_deg'] / max(direct['roll_max_deg'], 1e-9):.2f}x); relay {res['relay']}")
     assert res["summary"]["counters"]["neutral_steps"] <= 2
     assert res["roll_max_deg"] <= 30.0
+
+
+def test_ardusub_station_keeping_through_mavproxy_as_good_as_direct(tmp_path, fmu_dir, ardusub_station):
+    """Issue 21 item 6: three runs through a MAVProxy router (docs/bridge.md section 1:
+    ``--streamrate=-1 --source-system=250``) against three direct ones (the shared run and
+    two of station keeping alone), the same window (20-120 s after control start): the
+    routed mean position RMS and the routed worst roll within 1.5x of direct (the roll
+    with a 0.5 deg floor: direct rolls are a few tenths of a degree, where 1.5x is noise),
+    the final error within 1.5x of direct's largest plus 2 cm; the spread is printed."""
+    direct = [ardusub_station] + [run("ardusub_station", tmp_path / f"direct{i}", fmu_dir, duration=125,
+                                      **{"no-takeover": True}) for i in (2, 3)]
+    routed = [run("ardusub_station", tmp_path / f"mavproxy{i}", fmu_dir, duration=125, **{"via-mavproxy": True})
+              for i in (1, 2, 3)]
+    for r in routed:
+        assert r["bridge_exit"] == 0 and r["via"] == "mavproxy", r["bridge_output"]
+        assert r["summary"]["counters"]["neutral_steps"] <= 2
+    fig = {}
+    for key in ("position_rms_m", "position_last_m", "roll_max_deg"):
+        d, m = [r[key] for r in direct], [r[key] for r in routed]
+        fig[key] = (d, m)
+        print(f"   {key}: direct {min(d):.4f}-{max(d):.4f} (mean {sum(d) / 3:.4f}), "
+              f"MAVProxy {min(m):.4f}-{max(m):.4f} (mean {sum(m) / 3:.4f}), ratio of means "
+              f"{sum(m) / max(sum(d), 1e-12):.2f}")
+    d, m = fig["position_rms_m"]
+    assert sum(m) <= 1.5 * sum(d)
+    d, m = fig["roll_max_deg"]
+    assert max(m) <= 1.5 * max(max(d), 0.5)
+    d, m = fig["position_last_m"]
+    assert max(m) <= 1.5 * max(d) + 0.02
 
 
 def test_ardurover_motorboat_follows_a_circle(tmp_path, fmu_dir):

@@ -30,6 +30,8 @@ With dist(tau) the reference's distance to the leg's end:
   (the reference entering r_acc) in the window, within [D_early, D_late] (the smallest D
   with the early condition, the largest with a_hi <= latest); without a deadline D_early.
   Refused: the reason, and the earliest arrival it could guarantee (a_hi at D_early).
+  The check runs along the reference's timing: the search uses the check of the fastest
+  timing (D_v = the speed limit's), the verdict the check of the timing chosen.
 
 **Monitor (every step).** When ||e|| leaves the envelope the plan assumed, the check runs
 again from the current state (same path timing), a new T is taken and the guarantee
@@ -363,33 +365,40 @@ class Planner:
         chk.T_range, chk.T2_max = (lo, hi), t2max
         return chk.run(e0, edot0, self.law, traj)
 
+    def _assess(self, e0, edot0, path: LegPath, t_plan: float, window: tuple, r_acc: float) -> tuple:
+        """The check along ``path`` from t_plan and the approach to the leg's end it implies
+        (module docstring: r_p, b, delta): (report, _Timing, B, b)."""
+        rep = self.run_check(e0, edot0, path, t_plan, window[1], r_acc)
+        B = float(rep["bound_s"]) if math.isfinite(rep["bound_s"]) else math.inf
+        band = self.kappa * max(self.band0, float(rep.get("practical_band", 0.0)))
+        r_p = float(np.linalg.norm(e0))
+        timing = _Timing(path, r_acc, (r_p + band) / self.lam_pos, band / self.lam_pos, t_plan + B,
+                         window[0])
+        return rep, timing, B, band
+
     def plan(self, k: int, leg: Leg, r_acc: float, window: tuple, path: LegPath, t_plan: float,
              e0, edot0, retime: bool, speed: float) -> tuple:
         """(LegPlan, path) for leg ``k`` planned at ``t_plan`` from (e0, edot0); ``retime``:
-        choose the timing D (the leg's start), else keep ``path``'s (a re-plan)."""
-        rep = self.run_check(e0, edot0, path, t_plan, window[1], r_acc)
-        B = float(rep["bound_s"]) if math.isfinite(rep["bound_s"]) else math.inf
-        T, T2 = float(rep["T_s"]), float(rep["T2_s"])
-        band = self.kappa * max(self.band0, float(rep.get("practical_band", 0.0)))
-        r_p = float(np.linalg.norm(e0))
-        d_after = band / self.lam_pos
-        d_before = (r_p + band) / self.lam_pos
+        choose the timing D (the leg's start), else keep ``path``'s (a re-plan).
+
+        The check follows the reference it is given over the reaching phase, so it must see
+        the timing that is flown: at a leg's start the timing is searched with the check of
+        the fastest timing the speed limit allows (D_v), and the verdict is the check of the
+        chosen timing. (The check once saw the placeholder timing of the leg's start, D = 1 s:
+        a 6 m leg in 1 s asked 985 N of a 51 N vehicle, and every leg on ArduSub SITL was
+        refused as infeasible, then restored by the 1 s re-check of the timing flown.)"""
         E, Lt = window
         ts = path.ts
-        reasons = []
-        if not rep["feasible"]:
-            reasons.append(("infeasible", "; ".join(rep["reasons"]) or "refused"))
-        if r_acc <= d_after:
-            reasons.append(("radius", f"acceptance radius {r_acc:g} m within the tracking band "
-                                      f"{d_after:.3g} m"))
-        settle_at = t_plan + B
-        timing = _Timing(path, r_acc, d_before, d_after, settle_at, E)
-
-        def a_hi(D):
-            return max(settle_at, timing.last_entry(D))
-
+        r_p = float(np.linalg.norm(e0))
+        search, earliest = [], None      # the timing search's verdict; its earliest arrival
         if retime:
             D_v = LegPath.min_duration(path.length, speed, path.ramp)
+            path = path.retimed(ts, D_v)
+            rep, timing, B, band = self._assess(e0, edot0, path, t_plan, window, r_acc)
+
+            def a_hi(D):
+                return max(t_plan + B, timing.last_entry(D))
+
             D_early = _smallest(timing.early_ok, D_v)
             if Lt is None or math.isinf(D_early):
                 D_late = math.inf if Lt is None else -math.inf
@@ -398,31 +407,51 @@ class Planner:
             else:
                 D_late = _largest(lambda D: a_hi(D) <= Lt, D_early)
             if math.isinf(D_early):
-                reasons.append(("early", "no timing keeps the vehicle out of the acceptance radius "
-                                         f"before the window opens ({E:g} s)"))
+                search.append(("early", "no timing keeps the vehicle out of the acceptance radius "
+                                        f"before the window opens ({E:g} s)"))
                 D = D_v
             elif D_early > D_late:
                 D = D_early
-                reasons.append(("late", f"the earliest arrival it can guarantee, {a_hi(D_early):.1f} s, "
-                                        f"is after the window closes ({Lt:g} s)"))
+                search.append(("late", f"the earliest arrival it can guarantee, {a_hi(D_early):.1f} s, "
+                                       f"is after the window closes ({Lt:g} s)"))
             elif Lt is None:
                 D = D_early
             else:
                 target = 0.5 * (max(E, ts) + Lt)
                 D = D_early if timing.first_entry(D_early) >= target else _largest(
                     lambda D: timing.first_entry(D) <= target, D_early, D_late)
-            path = path.retimed(ts, D)
             earliest = a_hi(D_early) if math.isfinite(D_early) and math.isfinite(B) else 0.0
+            if D != D_v:
+                # the verdict is the check of the timing flown
+                path = path.retimed(ts, D)
+                rep, timing, B, band = self._assess(e0, edot0, path, t_plan, window, r_acc)
         else:
-            D = path.D
+            rep, timing, B, band = self._assess(e0, edot0, path, t_plan, window, r_acc)
+        D = path.D
+        settle_at = t_plan + B
+        T, T2 = float(rep["T_s"]), float(rep["T2_s"])
+        d_after = timing.da
+
+        def a_hi_final(D):
+            return max(settle_at, timing.last_entry(D))
+
+        reasons = []
+        if not rep["feasible"]:
+            reasons.append(("infeasible", "; ".join(rep["reasons"]) or "refused"))
+        if r_acc <= d_after:
+            reasons.append(("radius", f"acceptance radius {r_acc:g} m within the tracking band "
+                                      f"{d_after:.3g} m"))
+        reasons += search
+        if not search:
             if not timing.early_ok(D):
                 reasons.append(("early", "settling is no longer guaranteed before the reference "
                                          "comes within reach of the end ahead of the window"))
-            if Lt is not None and a_hi(D) > Lt:
+            if Lt is not None and a_hi_final(D) > Lt:
                 reasons.append(("late", f"the earliest arrival it can guarantee from here, "
-                                        f"{a_hi(D):.1f} s, is after the window closes ({Lt:g} s)"))
-            earliest = a_hi(D) if math.isfinite(B) else 0.0
-        bound = a_hi(D) if math.isfinite(B) else 0.0
+                                        f"{a_hi_final(D):.1f} s, is after the window closes ({Lt:g} s)"))
+        if earliest is None:
+            earliest = a_hi_final(D) if math.isfinite(B) else 0.0
+        bound = a_hi_final(D) if math.isfinite(B) else 0.0
         guaranteed = not reasons
         reason, detail = ("ok", "") if guaranteed else reasons[0]
         plan = LegPlan(k, t_plan, ts, D, T, T2, B, bool(rep["feasible"]), guaranteed, reason,

@@ -72,6 +72,7 @@ link of the autopilot, whose "Flight plan received" goes to that link only, is n
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -97,6 +98,12 @@ NAV_LEGS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME)
 PROGRESS_OUTPUTS = ("mission_leg", "mission_done", "leg_guaranteed", "leg_predicted_s", "leg_bound_s",
                     "leg_earliest_s", "leg_window_open_s", "leg_window_close_s", "leg_arrival_s",
                     "leg_replans", "leg_reason", "premise_exceeded")
+#: the controller's log line of a refusal or a loss (controller/mission_plan.py,
+#: MissionSupervisor._begin_leg and _lose): leg, reason, detail
+REFUSAL = re.compile(r"leg (\d+)(?: \([a-z]+\))?: (?:NOT guaranteed|deadline LOST) \(([a-z]+): (.*)\); "
+                     r"earliest guaranteed arrival")
+#: the longest detail a verdict's STATUSTEXT carries (the event log has all of it)
+STATUSTEXT_DETAIL = 200
 
 
 def command_name(cmd: int) -> str:
@@ -331,6 +338,15 @@ class MissionDownload:
 
 
 # ---------------------------------------------------------------------------- flight
+def _brief(detail: str) -> str:
+    """``: detail`` for a STATUSTEXT, cut to STATUSTEXT_DETAIL characters ("" if none)."""
+    if not detail:
+        return ""
+    if len(detail) > STATUSTEXT_DETAIL:
+        detail = detail[:STATUSTEXT_DETAIL - 3].rstrip() + "..."
+    return ": " + detail
+
+
 class MissionLink:
     """The bridge's mission: download, map, re-read, progress (module docstring).
 
@@ -355,6 +371,9 @@ class MissionLink:
         self.reads = 0
         self.legs: list = []               # per leg flown: the verdicts reported
         self._port = None
+        self._inst = None                  # the controller FMU instance (its log)
+        self._seen = 0                     # its log messages read so far
+        self._details: dict = {}           # leg -> (reason, detail) of its last refusal or loss
         self._prev = None
         self._next_try = -math.inf
         self._text_id = 0
@@ -497,8 +516,36 @@ class MissionLink:
     def attach(self, controller) -> None:
         """Read the progress outputs of this controller FMU instance from now on."""
         from controller.cosim.master import RealPort
+
+        from .fmu_host import fmu_call
         self._port = RealPort(controller.inst, list(PROGRESS_OUTPUTS))
+        # The reasons of a refusal are text, in the controller's log (FMI logger): pythonfmu
+        # hands its log to the logger only with debug logging on.
+        self._inst = controller.inst
+        with fmu_call():
+            controller.inst.fmu.setDebugLogging(True, [])
+        self._seen = len(controller.inst.messages)
+        self._details = {}
         self._prev = None
+
+    def _read_log(self, t: float) -> None:
+        """The controller's new mission log lines: to the event log (``mission-plan``), and
+        each refusal's or loss's detail kept for the leg's report."""
+        msgs = self._inst.messages if self._inst is not None else []
+        new, self._seen = msgs[self._seen:], len(msgs)
+        for _, text in new:
+            head, sep, body = text.partition(": mission ")
+            if not sep:
+                continue
+            body = body.split(": ", 1)[-1]          # after the mission's name
+            self.host.log.event(t, "mission-plan", body)
+            m = REFUSAL.search(body)
+            if m is not None:
+                self._details[int(m.group(1))] = (m.group(2), m.group(3))
+
+    def _detail(self, k: int, reason: str) -> str:
+        got = self._details.get(k)
+        return got[1] if got is not None and got[0] == reason else ""
 
     def after_step(self, t: float) -> None:
         """After a controller step at t: report what changed (module docstring)."""
@@ -507,6 +554,7 @@ class MissionLink:
         from .fmu_host import fmu_call
         with fmu_call():
             v = self._port.get()
+        self._read_log(t)
         cur = dict(zip(PROGRESS_OUTPUTS, (float(x) for x in v)))
         prev, self._prev = self._prev, cur
         k = int(round(cur["mission_leg"]))
@@ -522,12 +570,16 @@ class MissionLink:
         reason = REASONS.get(int(round(cur["leg_reason"])), "?")
         if g0 and not g:
             row["lost_at_s"] = t
-            self.statustext(f"Leg {k}: deadline guarantee withdrawn ({reason}) at {t:.1f} s",
-                            M.MAV_SEVERITY_WARNING)
+            detail = self._detail(k, reason)
+            row["lost_reason"], row["lost_detail"] = reason, detail
+            text = f"Leg {k}: deadline guarantee withdrawn ({reason}) at {t:.1f} s"
+            self.host.log.event(t, "mission-leg", text + (f": {detail}" if detail else ""))
+            self.statustext(text + _brief(detail), M.MAV_SEVERITY_WARNING)
         elif g and not g0:
             row.setdefault("restored_at_s", []).append(t)
-            self.statustext(f"Leg {k}: guarantee restored, arrival by {cur['leg_bound_s']:.1f} s",
-                            M.MAV_SEVERITY_INFO)
+            text = f"Leg {k}: guarantee restored, arrival by {cur['leg_bound_s']:.1f} s"
+            self.host.log.event(t, "mission-leg", text)
+            self.statustext(text, M.MAV_SEVERITY_INFO)
         if cur["premise_exceeded"] > 0.5 and prev["premise_exceeded"] < 0.5:
             self.statustext(f"Leg {k}: observed disturbance exceeds the declared bound",
                             M.MAV_SEVERITY_WARNING)
@@ -556,18 +608,21 @@ class MissionLink:
         w1 = cur["leg_window_close_s"]
         window = [cur["leg_window_open_s"], w1 if w1 > 0.0 else None]
         reason = REASONS.get(int(round(cur["leg_reason"])), "?")
+        detail = "" if g else self._detail(k, reason)
         self.legs.append({"leg": k, "item": seq, "start_s": t, "guaranteed": g, "window_s": window,
                           "predicted_arrival_s": cur["leg_predicted_s"], "bound_s": cur["leg_bound_s"],
                           "earliest_guaranteed_s": cur["leg_earliest_s"], "reason": "ok" if g else reason,
-                          "arrival_s": None, "in_window": None, "reached_s": None})
+                          "detail": detail, "arrival_s": None, "in_window": None, "reached_s": None})
         ws = f"[{window[0]:.0f}, {'-' if window[1] is None else format(window[1], '.0f')}] s"
         if g:
             text = f"Leg {k} (item {seq}): guaranteed, arrival by {cur['leg_bound_s']:.1f} s in {ws}"
         else:
             text = (f"Leg {k} (item {seq}): NOT guaranteed ({reason}); earliest "
                     f"{cur['leg_earliest_s']:.1f} s, window {ws}")
-        host.log.event(t, "mission-leg", text)
-        self.statustext(text, M.MAV_SEVERITY_INFO if g else M.MAV_SEVERITY_WARNING)
+        # the check's own words: all in the event log, the first STATUSTEXT_DETAIL characters
+        # on the link (a ground station shows them as one message: 50-character chunks)
+        host.log.event(t, "mission-leg", text + (f": {detail}" if detail else ""))
+        self.statustext(text + _brief(detail), M.MAV_SEVERITY_INFO if g else M.MAV_SEVERITY_WARNING)
 
     def _leg_over(self, k: int, t: float) -> None:
         """Leg k's arrival and hold are over: MISSION_ITEM_REACHED and ArduSub's text."""
@@ -581,5 +636,6 @@ class MissionLink:
 
     def summary(self) -> dict:
         return {"reads": self.reads, "items": len(self.items), "leg_items": list(self.leg_items),
+                "positions_m": [list(leg.position) for leg in self.mission.legs] if self.mission else [],
                 "notes": list(self.notes), "legs": [dict(r) for r in self.legs],
                 "error": self.error, "stale": self.stale}

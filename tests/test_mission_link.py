@@ -485,3 +485,119 @@ def test_a_mission_the_bridge_cannot_fly_ends_the_run_before_any_command(tmp_pat
     summary = __import__("json").loads((tmp_path / "run" / "bridge_summary.json").read_text())
     c = summary["counters"]
     assert c["control_steps"] == 0 and c["arm_attempts"] == 0      # neither armed nor flown
+
+
+# ---------------------------------------------------------------------------- the SITL missions
+#: ArduSub SITL's vehicle (own physics) at the starts of the 4 legs of the SITL mission, as
+#: the bridge gave them to the controller: mission time -> (eta, nu) (bridge_steps.csv of the
+#: run of 2026-12-22, test_ardusub_flies_a_four_leg_mission_uploaded_with_mavproxy)
+SITL_LEG_STARTS = {
+    0.0: ((-0.00357157, 0.0036061, 0.0488339, 0.00172158, 0.00151084, 0.0044986),
+          (-0.0144916, 0.0144699, 0.00392801, 0.000307379, 0.000234386, 0.000342712)),
+    81.04: ((6.00378, -0.00698362, 2.07988, -0.000950027, 0.00165815, 0.000788404),
+            (-0.0198507, 0.0313482, 0.000386461, 3.61719e-05, 0.000411749, 0.00404667)),
+    142.0: ((6.00808, 6.01054, 2.08031, -0.00230291, 0.00117652, 1.5767),
+            (-0.0151434, 0.0190899, -0.000321347, -0.00353351, -0.000319337, -0.00526593)),
+    202.96: ((-0.00490815, 6.00893, 2.08167, 0.000319198, 0.00134987, -3.12878),
+             (-0.0210871, 0.0156851, -0.00706192, -0.00157046, -0.000530211, 0.0286445)),
+}
+
+
+def sitl_controller(physics: str, origin_alt: float = 0.0):
+    """The controller the bridge runs for hil_bridge/sitl_mission.py's mission (``physics``):
+    the scenario's design, the nominal model the bridge picks, the full-stick wrench as
+    tau_limit, the vehicle's mission as the bridge maps it."""
+    from controller.cosim.scenario import Scenario
+    from controller.tracking import TrackingController
+    from hil_bridge.defaults import DEFAULT_JS_GAIN
+    from hil_bridge.sitl import SITL_BLUEROV2
+    from hil_bridge.sitl_mission import (HOME as SITL_HOME, JSON_FRAME, JSON_RADIUS, JSON_SCENARIO,
+                                         JSON_THRUST, mission_items)
+    from hil_bridge.thrusters import ThrusterFrame
+    if physics == "own":
+        cap = ThrusterFrame("vectored", SITL_BLUEROV2["thrust"], SITL_BLUEROV2["mount_radius"]).axis_capacity(
+            DEFAULT_JS_GAIN)
+        cap[4] = 1.0
+        scenario, model = "sitl_station", "bluerov2"
+    else:
+        cap = ThrusterFrame(JSON_FRAME, JSON_THRUST, JSON_RADIUS).axis_capacity(DEFAULT_JS_GAIN)
+        scenario, model = JSON_SCENARIO, "npsauv"
+    params = dict(Scenario.load(scenario).controller_params("ptnsmc"), vehicle=model)
+    params.update({f"tau_limit[{i + 1}]": float(v) for i, v in enumerate(cap)})
+    mission, _, _ = to_mission(mission_items(physics), (SITL_HOME[0], SITL_HOME[1], origin_alt), "vehicle")
+    params.update(mission.to_params())
+    return TrackingController(params), mission
+
+
+def test_the_sitl_missions_legs_are_guaranteed_at_their_first_check():
+    """Every leg of the own-physics SITL mission, from the state SITL's vehicle had at its
+    start, is guaranteed by its first check, and that verdict is the one the re-check of the
+    same state along the timing chosen gives. (The first check once ran along the leg's
+    placeholder timing, 6 m in 1 s, and refused every leg on SITL: "wrench demand on axis 1
+    (985.4) exceeds tau_limit[1] = 51.48"; the re-check 1 s later restored each one.)"""
+    # SITL's home is 8 cm below its EKF origin in that run: the legs at 2.08 m
+    ctl, mission = sitl_controller("own", origin_alt=0.08)
+    times = sorted(SITL_LEG_STARTS)
+    eta, nu = SITL_LEG_STARTS[0.0]
+    ctl.evaluate(0.0, list(eta), list(nu))
+    sup = ctl.mission
+    assert [p.guaranteed for p in sup.preview] == [True] * 4, [p.detail for p in sup.preview]
+    for k, t in enumerate(times):
+        eta, nu = SITL_LEG_STARTS[t]
+        if k:
+            sup._begin_leg(k, t, list(eta), list(nu))
+        plan, leg = sup.plan, mission.legs[k]
+        assert plan.guaranteed and plan.reason == "ok", (k + 1, plan.reason, plan.detail)
+        assert plan.window[0] <= plan.predicted <= plan.bound <= plan.window[1]
+        e, ed = sup._errors(list(eta), list(nu), sup.path, t)
+        again, _ = sup.planner.plan(k + 1, leg, leg.radius(mission), plan.window, sup.path, t, e, ed, False,
+                                    leg.speed_limit)
+        assert again.guaranteed and again.T == plan.T and again.bound == pytest.approx(plan.bound)
+        print(f"leg {k + 1} at {t:.2f} s: T = {plan.T:g} s, B = {plan.settle_bound:.2f} s, predicted "
+              f"{plan.predicted:.2f} s, bound {plan.bound:.2f} s in [{plan.window[0]:.2f}, {plan.window[1]:.2f}]")
+    # leg 1's numbers as SITL's run showed them after the re-check: arrival by 66.5 s
+    assert sup.records[0]["bound_s"] == pytest.approx(66.53, abs=0.05)
+
+
+def test_the_json_physics_sitl_mission_is_guaranteed_leg_by_leg_from_the_nps_auvs_start():
+    """The JSON-physics SITL mission (the NPS AUV at rest at its scenario start (10, 30, 5),
+    10 kN thrusters): the check of the whole mission guarantees all 4 legs, each bound in its
+    window with room for the current."""
+    ctl, mission = sitl_controller("json")
+    assert [leg.position[2] for leg in mission.legs] == pytest.approx([8.0, 8.0, 8.0, 5.0], abs=0.01)
+    assert mission.legs[0].position[:2] == pytest.approx((40.0, 30.0), abs=0.02)
+    ctl.evaluate(0.0, [10.0, 30.0, 5.0, 0.0, 0.0, 0.0], [0.0] * 6)
+    plans = ctl.mission.preview
+    assert [p.guaranteed for p in plans] == [True] * 4, [p.detail for p in plans]
+    for p in plans:
+        lo, hi = p.window
+        assert lo + 10.0 <= p.predicted <= p.bound <= hi - 10.0, p.as_dict()
+
+
+def test_a_refused_legs_reason_is_said_in_the_event_log_and_the_statustext(tmp_path, plant_fmu,
+                                                                           controller_fmu):
+    """The check's own words reach the user: a leg whose window closes before it can arrive
+    (15 m by 12 s at 1.5 m/s) is refused as late, and the mission-leg event, the STATUSTEXT
+    and the summary carry the controller's reason text; the controller's log lines are in the
+    event log (mission-plan)."""
+    import csv
+    items = [item(0, M.MAV_CMD_NAV_WAYPOINT, ne=(0, 0), frame=M.MAV_FRAME_GLOBAL),
+             item(1, M.MAV_CMD_DO_SEND_SCRIPT_MESSAGE, (WINDOW_ABSOLUTE, 5, 12, 2.0)),
+             item(2, M.MAV_CMD_NAV_WAYPOINT, ne=(15, 0), z=-3.0)]
+    _, summary, sent = fly(tmp_path, plant_fmu, controller_fmu, items, duration=3.0)
+    leg = summary["mission"]["legs"][0]
+    assert not leg["guaranteed"] and leg["reason"] == "late"
+    assert leg["detail"].startswith("the earliest arrival it can guarantee, ") \
+        and leg["detail"].endswith("is after the window closes (12 s)"), leg
+    with open(tmp_path / "run" / "bridge_events.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    events = [r["detail"] for r in rows if r["kind"] == "mission-leg"]
+    assert events[0].startswith("Leg 1 (item 2): NOT guaranteed (late); earliest ") and \
+        events[0].endswith(": " + leg["detail"]), events
+    plan_lines = [r["detail"] for r in rows if r["kind"] == "mission-plan"]
+    assert any(x.startswith("check: leg 1: not guaranteed (late: ") for x in plan_lines), plan_lines
+    from hil_bridge.supervision import StatusTextAssembler
+    joined = StatusTextAssembler()
+    texts = [t for x in sent if x.get_type() == "STATUSTEXT" for t in joined.add(x)]
+    assert any(t.startswith("Leg 1 (item 2): NOT guaranteed (late)") and t.endswith(leg["detail"])
+               for t in texts), texts

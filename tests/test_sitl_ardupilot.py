@@ -202,23 +202,26 @@ def test_ardurover_skid_steer_boat_on_the_otter_follows_a_circle(tmp_path, fmu_d
     assert 1.2 <= res["mean_speed_lap2_m_s"] <= 1.8
 
 
-def test_ardusub_flies_a_four_leg_mission_uploaded_with_mavproxy(tmp_path, fmu_dir):
-    """Issue 19 item 5 on SITL: ArduSub's own physics; MAVProxy's ``wp load`` puts a 4-leg
-    deadline mission on the autopilot (a 6 m square at 2 m depth, 0.3 m/s, a window item
-    before each waypoint); ``ptnsmc bridge --mission vehicle`` reads it and flies it; ArduSub
-    reports each leg's item in MISSION_CURRENT. Every leg still guaranteed at its arrival
-    must arrive inside its window (hil_bridge/sitl_mission.py)."""
+def fly_sitl_mission(tmp_path, fmu_dir, physics):
+    """hil_bridge/sitl_mission.py with ``--physics``; the shared assertions: one read, the
+    leg items, every leg arrived, every leg still guaranteed at its arrival inside its
+    window, MISSION_CURRENT 3 -> 5 -> 7 -> 9 from ArduSub. Returns the result."""
     out = tmp_path / "mission"
     env = dict(os.environ, PTNSMC_IN_NETNS="1")
-    proc = python_in_netns("hil_bridge.sitl_mission", "--out", out, "--fmus", fmu_dir, timeout=1200, env=env)
+    proc = python_in_netns("hil_bridge.sitl_mission", "--out", out, "--fmus", fmu_dir, "--physics", physics,
+                           timeout=1200, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     res = json.loads((out / "result.json").read_text())
     assert res["bridge_exit"] == 0, res["bridge_output"]
     m = res["mission"]
     assert m["reads"] == 1 and m["leg_items"] == [3, 5, 7, 9], m
     for r in m["legs"]:
-        print(f"   leg {r['leg']} (item {r['item']}): guaranteed {r['guaranteed']} ({r['reason']}), window "
-              f"{r['window_s']}, bound {r['bound_s']:.1f} s, arrival {r['arrival_s']}, in window {r['in_window']}")
+        print(f"   leg {r['leg']} (item {r['item']}): guaranteed at start {r['guaranteed']} ({r['reason']}"
+              + (f": {r['detail']}" if r.get("detail") else "") + f"), window {r['window_s']}, "
+              f"bound {r['bound_s']:.1f} s, arrival {r['arrival_s']}, in window {r['in_window']}, "
+              f"guaranteed at arrival {r.get('guaranteed_at_arrival')}, restored {r.get('restored_at_s')}")
+    for line in res.get("key_lines", []):
+        print("   " + line)
     assert [r["leg"] for r in m["legs"]] == [1, 2, 3, 4]
     assert all(r["arrival_s"] is not None for r in m["legs"])
     assert all(r["in_window"] for r in m["legs"] if r.get("guaranteed_at_arrival"))
@@ -226,3 +229,29 @@ def test_ardusub_flies_a_four_leg_mission_uploaded_with_mavproxy(tmp_path, fmu_d
     assert [s for s in res["mission_current_seqs"] if s] == [3, 5, 7, 9], res["mission_current_seqs"]
     print(f"   MISSION_CURRENT from ArduSub: {res['mission_current_seqs']}; MISSION_ITEM_REACHED "
           f"(system, seq): {res['item_reached']}")
+    return res
+
+
+def test_ardusub_flies_a_four_leg_mission_uploaded_with_mavproxy(tmp_path, fmu_dir):
+    """Issue 19 item 5 on SITL: ArduSub's own physics; MAVProxy's ``wp load`` puts a 4-leg
+    deadline mission on the autopilot (a 6 m square at 2 m depth, 0.3 m/s, a window item
+    before each waypoint); ``ptnsmc bridge --mission vehicle`` reads it and flies it; ArduSub
+    reports each leg's item in MISSION_CURRENT. Every leg still guaranteed at its arrival
+    must arrive inside its window (hil_bridge/sitl_mission.py). Each leg is guaranteed by
+    its first check (it was refused as infeasible once, the check running along a placeholder
+    timing: tests/test_mission_link.py)."""
+    res = fly_sitl_mission(tmp_path, fmu_dir, "own")
+    assert all(r["guaranteed"] for r in res["mission"]["legs"]), res["mission"]["legs"]
+
+
+def test_ardusub_flies_a_four_leg_mission_on_json_physics(tmp_path, fmu_dir):
+    """The same on SITL's JSON physics: the NPS AUV plant FMU (vectored_6dof, 10 kN
+    thrusters, 0.5 m/s current, model error) behind ArduSub; a 30 m square at 1 m/s dived
+    from 5 to 8 m and back; the bridge picks the npsauv model and the limits from
+    FRAME_CONFIG."""
+    res = fly_sitl_mission(tmp_path, fmu_dir, "json")
+    summary = res["summary"]
+    assert summary["vehicle_model"] == summary["vehicle_model_fits"] == "npsauv"
+    assert summary["max_wrench"] == pytest.approx([10000.0, 10000.0, 10000.0, 15000.0, 15000.0, 15000.0])
+    # the waypoints where the mission put them: 8 m down (ArduSub's home is at the surface)
+    assert res["mission"]["positions_m"][0] == pytest.approx([40.0, 30.0, 8.0], abs=0.1)

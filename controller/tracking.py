@@ -25,6 +25,7 @@ import numpy as np
 
 from .allocation import Allocator, OtterAllocator
 from .bounds import honest_bound
+from .estimate_bound import ESTIMATE_PARAMETERS, estimate_basis, true_state_verdict
 from .envelope import (ENVELOPE_PARAMETERS, any_roll_bound, any_roll_check, envelope_reason,
                        predict_envelope)
 from .feasibility import FEASIBILITY_PARAMETERS, FastCheck
@@ -121,7 +122,7 @@ OBSERVER_PARAMETERS = [
     *[p for name, (idx, units, noise, _, what) in SENSORS.items()
       for p in vector_params(f"obs_r_{name}", len(idx), noise, list(units),
                              f"Observer's noise standard deviation of the {what}", lo=0.0, lo_open=True)],
-    *ptobs_parameters(),
+    *ptobs_parameters(), *ESTIMATE_PARAMETERS,
 ]
 
 #: Every parameter of the controller, each part's own table (one FMU variable each).
@@ -162,9 +163,12 @@ OUTPUTS = (
      "is |tau_demand| > tau_limit)"),
     ("capped", 1, ("1",), "1 while a demand cap of the demand-bounded law binds (PTNSMC)"),
     ("bound_s", 1, ("s",), "Honest settling-time bound T2 / lambda + T of this run (PTNSMC; "
-     "0 for the baselines)"),
+     "0 for the baselines); with an observer T_o + T2 / lambda + T, on the true error"),
     ("bound_guaranteed", 1, ("1",), "1 if the feasibility check certified, at the first step, that "
-     "this start settles within bound_s (PTNSMC)"),
+     "this start settles within bound_s (PTNSMC); with an observer: the TRUE error, into the band "
+     "widened by estimate_band"),
+    ("estimate_band", 1, ("1",), "Observer: ultimate bound of the weighted pose estimation error "
+     "||Lambda (eta_hat - eta)|| after T_o, by which the true error's band widens (0 without)"),
     ("T_used", 1, ("s",), "Sliding-phase time T in use (T_pre, or the smallest feasible T when "
      "T_mode = auto)"),
     ("T2_used", 1, ("s",), "Reaching-phase time T2 in use (T2, or the smallest feasible T2 when "
@@ -379,7 +383,7 @@ class TrackingController:
                     "fin_authority": 0.0, "W_norm": 0.0, "eta_hat": z6, "nu_hat": z6,
                     "P_diag": [0.0] * 12, "dist_hat": z6, "current_hat": _ZEROS2,
                     "nis": 0.0, "nees": 0.0, "tau_demand": z6, "capped": 0.0,
-                    "bound_s": self._bound_of(law), "bound_guaranteed": 0.0,
+                    "bound_s": self._bound_of(law), "bound_guaranteed": 0.0, "estimate_band": 0.0,
                     "T_used": law.T if isinstance(law, Ptnsmc) else 0.0,
                     "T2_used": law.T2 if isinstance(law, Ptnsmc) else 0.0, "cross_track": 0.0}
         if self._thrusters:
@@ -708,6 +712,16 @@ class TrackingController:
                 if pred["max_theta_rad"] > self.params["att_envelope"]:
                     report.update(feasible=False, reasons=list(report.get("reasons", [])) + [
                         envelope_reason(pred, self.params["att_envelope"])])
+        if self.observer is not None:
+            # The verdict on the TRUE error (estimate_bound.py): the initial box's corners,
+            # the observer's time T_o on top of the bound, the band widened by its error.
+            basis = estimate_basis(self.params, self.params["observer"],
+                                   [k for k, c in self._counts.items() if c], self.Lam)
+            report = true_state_verdict(self._check, self.law, self.trajectory, report, e0, edot0,
+                                        jacobian(eta, self._guard), self.Lam, basis)
+            if (report["T_s"], report["T2_s"]) != (self.law.T, self.law.T2):
+                self.law = self.law.with_T(report["T_s"], report["T2_s"])
+            self.out["estimate_band"] = basis["estimate_band"]
         self.feasibility = report
         self.out["T_used"] = self.law.T
         self.out["T2_used"] = self.law.T2

@@ -115,12 +115,14 @@ def test_true_error_norm_is_the_controllers_e_norm_on_the_true_state():
 
 
 def _observed(bias: float) -> Scenario:
-    # A short design (bound 10.3 s) from 3 m off the reference, RTK fix with a constant bias
-    # along x: the observer's estimate then settles while the true pose stays off by the bias.
-    return Scenario.from_dict(_paper(stop_time=12.0, step=0.04, sensors="rtk",
-                                     plant={"pos_bias[1]": bias},
+    # A short design (bound 10.3 s + the declared 3 s of the filter) from 3 m off the
+    # reference, RTK fix with a constant bias along x, and a DVL (without one no band on the
+    # true error follows: refused): the observer's estimate then settles while the true pose
+    # stays off by the bias, which the declared noise does not cover.
+    return Scenario.from_dict(_paper(stop_time=16.0, step=0.04, sensors="rtk",
+                                     plant={"pos_bias[1]": bias, "vel_enabled": 1},
                                      controller={"observer": "ekf", "nn_s_norm": 0.0,
-                                                 "T_pre": 8.0, "T2": 2.0}))
+                                                 "T_pre": 8.0, "T2": 2.0, "obs_T_conv": 3.0}))
 
 
 START = {"eta0[1]": 3.0, "eta0[2]": 0.0, "eta0[3]": 1.0, "nu0[1]": 1.0}
@@ -143,7 +145,10 @@ def test_montecarlo_settling_is_measured_on_the_true_state():
     n = int(round(sc.stop_time / sc.step))
     run_library_loop(plant, ctl, sc.step, n, record)
     t = sc.step * np.arange(n + 1)
-    ts_true = settling_time(t, np.array(true), sc.settling_band)
+    # the promise's band: the scenario's widened by the estimate's bound (estimate_bound.py)
+    assert 0.0 < ctl.out["estimate_band"] < 0.1 and row["band_true"] == pytest.approx(
+        sc.settling_band + ctl.out["estimate_band"])
+    ts_true = settling_time(t, np.array(true), row["band_true"])
     ts_est = settling_time(t, np.array(est), sc.settling_band)
     assert math.isfinite(ts_true) and math.isfinite(ts_est) and abs(ts_true - ts_est) >= sc.step
     assert row["settling_time_s"] == pytest.approx(ts_true, abs=1e-9)
@@ -153,18 +158,18 @@ def test_montecarlo_settling_is_measured_on_the_true_state():
 
 
 def test_guaranteed_late_counts_the_broken_promise_on_the_true_state():
-    """Accepted at the first step, the estimate settles early, the true pose (0.6 m off, 0.06
-    weighted against a 0.05 band) never does within a horizon past the bound: late on the
-    true state, in time on the estimate."""
-    row = run_case(_observed(0.6), START)
-    assert row["feasible"] is True and row["bound_s"] < 12.0
+    """Accepted at the first step, the estimate settles early, the true pose (1.5 m off, 0.15
+    weighted against the promise's band of 0.05 + 0.04) never does within a horizon past the
+    bound: late on the true state, in time on the estimate."""
+    row = run_case(_observed(1.5), START)
+    assert row["feasible"] is True and row["bound_s"] == pytest.approx(3.0 + 10.345, abs=0.01)
     assert row["settling_time_s"] is None and row["settling_time_estimate_s"] < row["bound_s"]
     m = summarize([row])
     assert m["settling_on"] == "true_state"
     assert m["guaranteed_late"] == 1 and m["within_bound_feasible"] == 0 and m["not_settled"] == 1
     assert m["estimate"]["guaranteed_late"] == 0 and m["estimate"]["within_bound_feasible"] == 1
     # the full state measured: "state", no estimate figures
-    plain = summarize([run_case(_observed(0.6), START, overrides={"observer": "none"},
+    plain = summarize([run_case(_observed(1.5), START, overrides={"observer": "none"},
                                 stop_time=0.4)])
     assert plain["settling_on"] == "state" and "estimate" not in plain
 

@@ -106,7 +106,9 @@ def run_case(scenario: Scenario, start: dict, law: str = "ptnsmc", overrides: di
 
     The settling is measured on the true state (``settling_on``): the controller's own
     ``e_norm`` when it acts on the true state (no observer), else ``TrackingController.error_norm`` of
-    the plant's pose, with the estimate's settling beside it (``*_estimate`` keys)."""
+    the plant's pose into the promise's band (the scenario's plus the controller's
+    ``estimate_band``, ``band_true``; into the scenario's own: ``settling_time_strict_s``),
+    with the estimate's settling beside it (``*_estimate`` keys)."""
     from ..tracking import CONTROLLER_PARAMETERS, TrackingController
 
     # The allocation outputs are not part of a Monte Carlo row: do not compute them.
@@ -143,7 +145,11 @@ def run_case(scenario: Scenario, start: dict, law: str = "ptnsmc", overrides: di
         row["error"] = f"{type(exc).__name__}: {exc}"
     t = dt * np.arange(n + 1)
     band = scenario.settling_band
-    ts = settling_time(t, e, band) if row["error"] is None else math.inf
+    # With an observer the promise is on the true error, into the band widened by the
+    # estimate's ultimate bound (estimate_bound.py): that is what settling_time_s measures;
+    # the scenario's own band on the true error is beside it (settling_time_strict_s).
+    widen = float(ctl.out.get("estimate_band", 0.0)) if (ctl is not None and e_hat is not None) else 0.0
+    ts = settling_time(t, e, band + widen) if row["error"] is None else math.inf
     ps = ParamSet(CONTROLLER_PARAMETERS, params)
     report = (ctl.feasibility if ctl is not None else None) or {}
     bound = ctl.out["bound_s"] if (ctl is not None and ps["law"] == "ptnsmc") else None
@@ -172,7 +178,10 @@ def run_case(scenario: Scenario, start: dict, law: str = "ptnsmc", overrides: di
     })
     if e_hat is not None:
         ts_hat = settling_time(t, e_hat, band) if row["error"] is None else math.inf
+        ts_strict = settling_time(t, e, band) if row["error"] is None else math.inf
         row.update({
+            "band_true": band + widen,
+            "settling_time_strict_s": ts_strict if math.isfinite(ts_strict) else None,
             "r0_estimate": float(e_hat[0]) if math.isfinite(e_hat[0]) else None,
             "settling_time_estimate_s": ts_hat if math.isfinite(ts_hat) else None,
             "within_bound_estimate": bool(bound is not None and math.isfinite(ts_hat) and ts_hat <= bound),

@@ -415,7 +415,8 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
                         fmu_dir: Path | None = None, home=(36.6, -121.9), window=(20.0, 120.0),
                         takeover_at=(125.0, 132.0, 140.0), joystick=(126.0, 131.0),
                         relay_delay_ms: float | None = None, relay_jitter_ms: float = 5.0,
-                        via_mavproxy: bool = False, takeover: bool = True) -> dict:
+                        via_mavproxy: bool = False, takeover: bool = True,
+                        vehicle_model: str | None = None) -> dict:
     """ArduSub SITL's own physics (vectored BlueROV2), station keeping, then a second GCS
     (system 250, SERIAL1) switches to ALT_HOLD, back to MANUAL, and disarms. While in ALT_HOLD
     (``joystick``, s after control start) a pilot's joystick station -- system 255, ArduSub's
@@ -428,7 +429,9 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
     there is no takeover: one point of the routed-link tolerance curve (issue 21 item 6).
     ``via_mavproxy``: the bridge talks to SITL through a MAVProxy router as docs/bridge.md
     section 1 sets it up (``--streamrate=-1``, ``--source-system=250``), no takeover.
-    ``takeover=False``: station keeping alone (the direct runs those are compared with)."""
+    ``takeover=False``: station keeping alone (the direct runs those are compared with).
+    ``vehicle_model``: the bridge's ``--vehicle-model`` (a mismatched one is the held-out
+    case of issue 21 item 2: ``--scenario paper --vehicle-model npsauv``)."""
     import numpy as np
 
     from pymavlink.dialects.v20 import ardupilotmega as m2
@@ -459,7 +462,8 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
     try:
         bridge = _Proc(ptnsmc("bridge", "--connect", connect, "--scenario", scenario, "--arm",
                               "--origin", *home, "--max-wrench", *(f"{v:g}" for v in cap), "--duration", duration,
-                              "--tlog", "--fmu", fmus["controller"], "--log-dir", out / "bridge"), out / "bridge.log")
+                              "--tlog", "--fmu", fmus["controller"], "--log-dir", out / "bridge",
+                              *(("--vehicle-model", vehicle_model) if vehicle_model else ())), out / "bridge.log")
         start = _wait_control_start(out / "bridge", 180.0)
         if start is not None and takeover_at:
             from pymavlink import mavutil
@@ -529,6 +533,7 @@ def run_ardusub_station(out: Path, scenario: str = "sitl_station", duration: flo
                     "position_rms_m": float(np.sqrt(np.mean(pos_err[w] ** 2))),
                     "position_max_m": float(np.max(pos_err[w])),
                     "position_last_m": float(pos_err[w][-1]),
+                    "roll_max_run_deg": float(np.degrees(np.max(np.abs(st["eta4"][st["neutral"] == 0])))),
                     "summary": __import__("json").loads((log / "bridge_summary.json").read_text(encoding="utf-8"))})
         if (log / "bridge.tlog").exists():
             res["takeovers"] = takeover_latency(log / "bridge.tlog")
@@ -701,6 +706,8 @@ def main(argv=None) -> int:
     ap.add_argument("--relay-jitter", type=float, default=5.0, help="ms (5)")
     ap.add_argument("--via-mavproxy", action="store_true", help="ardusub_station: through a MAVProxy router")
     ap.add_argument("--no-takeover", action="store_true", help="ardusub_station: station keeping alone")
+    ap.add_argument("--scenario", help="ardusub_station: the bridge's scenario (sitl_station)")
+    ap.add_argument("--vehicle-model", help="ardusub_station: the bridge's --vehicle-model (auto)")
     ap.add_argument("--clock", choices=("vehicle", "wall"), help="json_physics: the bridge's --clock (vehicle)")
     args = ap.parse_args(argv)
     if os.environ.get("PTNSMC_IN_NETNS") != "1":
@@ -722,6 +729,10 @@ def main(argv=None) -> int:
         kw["via_mavproxy"] = True
     if args.no_takeover:
         kw["takeover"] = False
+    if args.scenario:
+        kw["scenario"] = args.scenario
+    if args.vehicle_model:
+        kw["vehicle_model"] = args.vehicle_model
     res = RUNS[args.name](Path(args.out), **kw)
     Path(args.out, "result.json").write_text(json.dumps(res, indent=1, default=str))
     print(json.dumps({k: v for k, v in res.items() if k not in ("summary", "bridge_output", "physics_output")},

@@ -102,6 +102,10 @@ PROGRESS_OUTPUTS = ("mission_leg", "mission_done", "leg_guaranteed", "leg_predic
 #: MissionSupervisor._begin_leg and _lose): leg, reason, detail
 REFUSAL = re.compile(r"leg (\d+)(?: \([a-z]+\))?: (?:NOT guaranteed|deadline LOST) \(([a-z]+): (.*)\); "
                      r"earliest guaranteed arrival")
+#: the controller's log line of a leg's start (its verdict)
+STARTED = re.compile(r"leg (\d+) \([a-z]+\): (?:guaranteed|NOT guaranteed)")
+#: how long a leg's report waits for that line (s of controller time)
+START_WAIT = 0.1
 #: the longest detail a verdict's STATUSTEXT carries (the event log has all of it)
 STATUSTEXT_DETAIL = 200
 
@@ -374,6 +378,8 @@ class MissionLink:
         self._inst = None                  # the controller FMU instance (its log)
         self._seen = 0                     # its log messages read so far
         self._details: dict = {}           # leg -> (reason, detail) of its last refusal or loss
+        self._started: set = set()         # legs whose start the controller's log has said
+        self._starting = None              # (leg, t): a leg started, its report not yet sent
         self._prev = None
         self._next_try = -math.inf
         self._text_id = 0
@@ -525,7 +531,7 @@ class MissionLink:
         with fmu_call():
             controller.inst.fmu.setDebugLogging(True, [])
         self._seen = len(controller.inst.messages)
-        self._details = {}
+        self._details, self._started, self._starting = {}, set(), None
         self._prev = None
 
     def _read_log(self, t: float) -> None:
@@ -539,6 +545,9 @@ class MissionLink:
                 continue
             body = body.split(": ", 1)[-1]          # after the mission's name
             self.host.log.event(t, "mission-plan", body)
+            m = STARTED.match(body)
+            if m is not None:
+                self._started.add(int(m.group(1)))
             m = REFUSAL.search(body)
             if m is not None:
                 self._details[int(m.group(1))] = (m.group(2), m.group(3))
@@ -563,7 +572,16 @@ class MissionLink:
         if prev is None or int(round(prev["mission_leg"])) != k:
             if prev is not None and int(round(prev["mission_leg"])) >= 1:
                 self._leg_over(int(round(prev["mission_leg"])), t)
-            self._leg_start(k, cur, t)
+            self._starting = (k, t)
+        if self._starting is not None:
+            # The outputs show a new leg from the FMU's evaluation ahead of its step; its
+            # verdict's log line (the reasons) comes with the step that commits it, a period
+            # later: the leg's report waits for that line (a few periods at most).
+            k0, t0 = self._starting
+            if k0 not in self._started and t - t0 < START_WAIT:
+                return
+            self._starting = None
+            self._leg_start(k0, cur, t0)
             return
         row = self.legs[-1]
         g, g0 = cur["leg_guaranteed"] > 0.5, prev["leg_guaranteed"] > 0.5

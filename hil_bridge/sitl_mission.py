@@ -11,7 +11,7 @@ waypoint, :data:`MISSIONS`), then ``ptnsmc bridge --mission vehicle --arm`` on S
 * ``json``: the NPS AUV plant FMU as SITL's JSON physics (``ptnsmc vehicle --sitl-json``, as
   :func:`hil_bridge.sitl.run_json_physics`: vectored_6dof, 10 kN thrusters, current
   0.5 m/s), a 30 m square from its start at 5 m, dived to 8 m, at 1 m/s,
-  ``--scenario sitl_json_6dof``.
+  ``--scenario sitl_json_6dof --param T_min=30``.
 
 The result (DIR/result.json): the bridge's per-leg verdicts and arrivals, the MISSION_CURRENT
 seqs ArduSub reported, the mission events (the controller's own log lines among them), the
@@ -38,13 +38,17 @@ HOME = (36.6, -121.9)
 class SitlMission:
     """One SITL mission: waypoints (north, east, depth m of the EKF origin, = home), windows
     (earliest, latest) s -- leg 1 in mission time, the others after the previous leg ended --,
-    speed (m/s), acceptance radius (m), the bridge's duration (s)."""
+    speed (m/s), acceptance radius (m), the bridge's duration (s), the waypoints' altitude
+    frame (``relative``: above ArduSub's home; ``absolute``: above mean sea level, the
+    surface at SITL's home altitude 0 m) and the bridge's extra ``--param`` overrides."""
 
     waypoints: tuple
     windows: tuple
     speed: float
     radius: float
     duration: float
+    frame: str = "relative"
+    params: tuple = ()
 
 
 MISSIONS = {
@@ -54,9 +58,13 @@ MISSIONS = {
     # The NPS AUV as JSON physics (sitl_json_6dof: it starts at rest at (10, 30, 5), current
     # 0.5 m/s towards 30 deg, model error): a 30 m square dived to 8 m and back up to the
     # start at 1 m/s, windows about the fastest timing's travel (D = L / v + 10 s: 40-42 s)
-    # plus room for the bound (check: docs/bridge.md)
+    # plus room for the bound. Absolute altitudes: ArduSub's home is where the vehicle
+    # booted, 5 m down (its barometer zeroed there), so a relative -8 m read 13 m (measured).
+    # T >= 30 s: the planner's smallest feasible T (5.8 s) asked 14.8 kN m of pitch at a
+    # 0.002 error and SITL's vehicle rolled over and over; the 5 m radius allows T <= 32 s.
     "json": SitlMission(((40.0, 30.0, 8.0), (40.0, 60.0, 8.0), (10.0, 60.0, 8.0), (10.0, 30.0, 5.0)),
-                        ((20.0, 90.0), (15.0, 75.0), (15.0, 75.0), (15.0, 75.0)), 1.0, 3.0, 260.0),
+                        ((20.0, 90.0), (15.0, 75.0), (15.0, 75.0), (15.0, 75.0)), 1.0, 5.0, 280.0,
+                        "absolute", ("T_min=30",)),
 }
 # (the own-physics names the first version exported)
 SQUARE = tuple(w[:2] for w in MISSIONS["own"].waypoints)
@@ -76,7 +84,7 @@ def mission_rows(physics: str = "own") -> list:
         lon = HOME[1] + e / (LATLON_TO_M * math.cos(math.radians(HOME[0]))) * 1e-7
         ident = WINDOW_ABSOLUTE if k == 0 else WINDOW_PREVIOUS
         rows.append((len(rows), 0, 3, 217, ident, w0, w1, spec.radius, 0, 0, 0))
-        rows.append((len(rows), 0, 3, 16, 0, 0, 0, 0, lat, lon, -d))
+        rows.append((len(rows), 0, 3 if spec.frame == "relative" else 0, 16, 0, 0, 0, 0, lat, lon, -d))
     return rows
 
 
@@ -137,6 +145,8 @@ def run(out: Path, fmu_dir: Path | None = None, duration: float | None = None,
                     home=(*HOME, 0.0, 0.0), extra_args=["--serial0", "tcp:0"]).start()
         vehicle_args = ("--scenario", JSON_SCENARIO, "--thrusters", JSON_THRUST, JSON_RADIUS,
                         "--depth-source", "pressure", "--density", "1024")
+    for override in spec.params:
+        vehicle_args += ("--param", override)
     physics_proc = None
     mp = bridge = None
     res = {"name": "ardusub_mission" if physics == "own" else "ardusub_mission_json", "physics": physics,
@@ -220,7 +230,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
     ap.add_argument("--fmus")
-    ap.add_argument("--duration", type=float, help="the bridge's --duration, s (the mission's: own 260, json 260)")
+    ap.add_argument("--duration", type=float, help="the bridge's --duration, s (the mission's: own 260, json 280)")
     ap.add_argument("--physics", choices=tuple(MISSIONS), default="own",
                     help="own: ArduSub's own BlueROV2 physics; json: the NPS AUV plant FMU as JSON physics")
     args = ap.parse_args(argv)

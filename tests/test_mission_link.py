@@ -511,8 +511,9 @@ def sitl_controller(physics: str, origin_alt: float = 0.0):
     from controller.tracking import TrackingController
     from hil_bridge.defaults import DEFAULT_JS_GAIN
     from hil_bridge.sitl import SITL_BLUEROV2
+    from hil_bridge.cli import param_overrides
     from hil_bridge.sitl_mission import (HOME as SITL_HOME, JSON_FRAME, JSON_RADIUS, JSON_SCENARIO,
-                                         JSON_THRUST, mission_items)
+                                         JSON_THRUST, MISSIONS, mission_items)
     from hil_bridge.thrusters import ThrusterFrame
     if physics == "own":
         cap = ThrusterFrame("vectored", SITL_BLUEROV2["thrust"], SITL_BLUEROV2["mount_radius"]).axis_capacity(
@@ -523,6 +524,7 @@ def sitl_controller(physics: str, origin_alt: float = 0.0):
         cap = ThrusterFrame(JSON_FRAME, JSON_THRUST, JSON_RADIUS).axis_capacity(DEFAULT_JS_GAIN)
         scenario, model = JSON_SCENARIO, "npsauv"
     params = dict(Scenario.load(scenario).controller_params("ptnsmc"), vehicle=model)
+    params.update(param_overrides(list(MISSIONS[physics].params)))      # the bridge's --param
     params.update({f"tau_limit[{i + 1}]": float(v) for i, v in enumerate(cap)})
     mission, _, _ = to_mission(mission_items(physics), (SITL_HOME[0], SITL_HOME[1], origin_alt), "vehicle")
     params.update(mission.to_params())
@@ -561,8 +563,9 @@ def test_the_sitl_missions_legs_are_guaranteed_at_their_first_check():
 
 def test_the_json_physics_sitl_mission_is_guaranteed_leg_by_leg_from_the_nps_auvs_start():
     """The JSON-physics SITL mission (the NPS AUV at rest at its scenario start (10, 30, 5),
-    10 kN thrusters): the check of the whole mission guarantees all 4 legs, each bound in its
-    window with room for the current."""
+    10 kN thrusters, T >= 30 s): the check of the whole mission guarantees all 4 legs, each
+    bound in its window with room for the current; the absolute altitudes put the legs 8 m
+    down against the EKF origin at the surface (0 m, the bridge's --origin)."""
     ctl, mission = sitl_controller("json")
     assert [leg.position[2] for leg in mission.legs] == pytest.approx([8.0, 8.0, 8.0, 5.0], abs=0.01)
     assert mission.legs[0].position[:2] == pytest.approx((40.0, 30.0), abs=0.02)
@@ -571,33 +574,41 @@ def test_the_json_physics_sitl_mission_is_guaranteed_leg_by_leg_from_the_nps_auv
     assert [p.guaranteed for p in plans] == [True] * 4, [p.detail for p in plans]
     for p in plans:
         lo, hi = p.window
-        assert lo + 10.0 <= p.predicted <= p.bound <= hi - 10.0, p.as_dict()
+        assert p.T >= 30.0 and lo + 10.0 <= p.predicted <= p.bound <= hi - 10.0, p.as_dict()
 
 
 def test_a_refused_legs_reason_is_said_in_the_event_log_and_the_statustext(tmp_path, plant_fmu,
                                                                            controller_fmu):
-    """The check's own words reach the user: a leg whose window closes before it can arrive
-    (15 m by 12 s at 1.5 m/s) is refused as late, and the mission-leg event, the STATUSTEXT
-    and the summary carry the controller's reason text; the controller's log lines are in the
-    event log (mission-plan)."""
+    """The check's own words reach the user: two legs whose windows close before they can
+    arrive (15 m by 12 s, then 10 m within 8 s, at 1.5 m/s) are refused as late, and each
+    mission-leg event, STATUSTEXT and summary row carries the controller's reason text (leg
+    2's comes with the controller step after the one its outputs show); the controller's
+    log lines are in the event log (mission-plan)."""
     import csv
     items = [item(0, M.MAV_CMD_NAV_WAYPOINT, ne=(0, 0), frame=M.MAV_FRAME_GLOBAL),
              item(1, M.MAV_CMD_DO_SEND_SCRIPT_MESSAGE, (WINDOW_ABSOLUTE, 5, 12, 2.0)),
-             item(2, M.MAV_CMD_NAV_WAYPOINT, ne=(15, 0), z=-3.0)]
-    _, summary, sent = fly(tmp_path, plant_fmu, controller_fmu, items, duration=3.0)
-    leg = summary["mission"]["legs"][0]
-    assert not leg["guaranteed"] and leg["reason"] == "late"
-    assert leg["detail"].startswith("the earliest arrival it can guarantee, ") \
-        and leg["detail"].endswith("is after the window closes (12 s)"), leg
+             item(2, M.MAV_CMD_NAV_WAYPOINT, ne=(15, 0), z=-3.0),
+             item(3, M.MAV_CMD_DO_SEND_SCRIPT_MESSAGE, (WINDOW_PREVIOUS, 0, 8, 2.0)),
+             item(4, M.MAV_CMD_NAV_WAYPOINT, ne=(15, 10), z=-3.0)]
+    _, summary, sent = fly(tmp_path, plant_fmu, controller_fmu, items, duration=26.0)
+    legs = summary["mission"]["legs"]
+    assert [r["leg"] for r in legs] == [1, 2], legs
     with open(tmp_path / "run" / "bridge_events.csv") as fh:
         rows = list(csv.DictReader(fh))
     events = [r["detail"] for r in rows if r["kind"] == "mission-leg"]
-    assert events[0].startswith("Leg 1 (item 2): NOT guaranteed (late); earliest ") and \
-        events[0].endswith(": " + leg["detail"]), events
-    plan_lines = [r["detail"] for r in rows if r["kind"] == "mission-plan"]
-    assert any(x.startswith("check: leg 1: not guaranteed (late: ") for x in plan_lines), plan_lines
     from hil_bridge.supervision import StatusTextAssembler
     joined = StatusTextAssembler()
     texts = [t for x in sent if x.get_type() == "STATUSTEXT" for t in joined.add(x)]
-    assert any(t.startswith("Leg 1 (item 2): NOT guaranteed (late)") and t.endswith(leg["detail"])
-               for t in texts), texts
+    assert legs[0]["window_s"] == [5.0, 12.0] and legs[1]["window_s"][1] == pytest.approx(
+        legs[1]["start_s"] + 8.0, abs=0.05)
+    for leg in legs:
+        assert not leg["guaranteed"] and leg["reason"] == "late", leg
+        detail = leg["detail"]
+        assert detail.startswith("the earliest arrival it can guarantee, ") \
+            and detail.endswith(f"is after the window closes ({leg['window_s'][1]:g} s)"), leg
+        head = f"Leg {leg['leg']} (item {leg['item']}): NOT guaranteed (late); earliest "
+        assert any(e.startswith(head) and e.endswith(": " + detail) for e in events), events
+        assert any(t.startswith(head) and t.endswith(detail) for t in texts), texts
+    assert legs[1]["window_s"][0] == pytest.approx(legs[1]["start_s"], abs=0.05)
+    plan_lines = [r["detail"] for r in rows if r["kind"] == "mission-plan"]
+    assert any(x.startswith("check: leg 1: not guaranteed (late: ") for x in plan_lines), plan_lines

@@ -247,11 +247,11 @@ def test_ardusub_flies_a_four_leg_mission_uploaded_with_mavproxy(tmp_path, fmu_d
 def test_ardusub_flies_a_four_leg_mission_on_json_physics(tmp_path, fmu_dir):
     """The same on SITL's JSON physics: the NPS AUV plant FMU (vectored_6dof, 10 kN
     thrusters, 0.5 m/s current, model error) behind ArduSub; a 30 m square at 1 m/s dived
-    from 5 to 8 m and back; the bridge picks the npsauv model and the limits from
-    FRAME_CONFIG."""
+    from 5 to 8 m and back (absolute altitudes), acceptance radius 5 m, T >= 30 s; the bridge
+    picks the npsauv model and the limits from FRAME_CONFIG."""
     res = fly_sitl_mission(tmp_path, fmu_dir, "json")
     summary = res["summary"]
     assert summary["vehicle_model"] == summary["vehicle_model_fits"] == "npsauv"
     assert summary["max_wrench"] == pytest.approx([10000.0, 10000.0, 10000.0, 15000.0, 15000.0, 15000.0])
-    # the waypoints where the mission put them: 8 m down (ArduSub's home is at the surface)
+    # the waypoints where the mission put them: 8 m below the surface (the EKF origin, 0 m)
     assert res["mission"]["positions_m"][0] == pytest.approx([40.0, 30.0, 8.0], abs=0.1)

@@ -74,17 +74,23 @@ VARIANTS = {"unbounded": {"demand_bounding": "off"}, "bounded": {},
             "relative trigger": {"trigger": "relative", "et_delta": 0.2, "et_m": 0.02}}
 
 
+#: States drawn for every count (0 steps too), so that the difference counts the steps alone.
+CALLGRIND_STATES = 1000
+
+
 def _steps_only(variant: str, n: int) -> None:
-    """The body that valgrind counts: build, first step, then n seeded steps."""
+    """The body that valgrind counts: build, first step, then n seeded steps (the states are
+    drawn before, CALLGRIND_STATES of them whatever n, so n steps minus 0 is the steps' cost)."""
     from controller.cosim.scenario import Scenario
     from controller.tracking import TrackingController
     sc = Scenario.load("paper")
     ctl = TrackingController({**sc.controller_params("ptnsmc"), "report_allocation": "on",
                               **VARIANTS[variant]})
     rng = np.random.default_rng(0)
+    states = [(np.r_[rng.normal(size=3) * 5, rng.normal(size=3) * 0.1], rng.normal(size=6) * 0.3)
+              for _ in range(max(n, CALLGRIND_STATES) + 1)]
     for k in range(n + 1):
-        ctl.step(0.01 * k, 0.01, np.r_[rng.normal(size=3) * 5, rng.normal(size=3) * 0.1],
-                 rng.normal(size=6) * 0.3)
+        ctl.step(0.01 * k, 0.01, *states[k])
 
 
 def instructions(variant: str, n: int = 1000) -> float:
@@ -97,7 +103,10 @@ def instructions(variant: str, n: int = 1000) -> float:
             proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp}/cg",
                                    sys.executable, __file__, "--_variant", variant, "--_steps",
                                    str(steps)], capture_output=True, text=True,
-                                  env={**os.environ, "PYTHONHASHSEED": "0"})
+                                  # One BLAS thread: OpenBLAS's idle worker threads
+                                  # otherwise add a varying count (+-20 000 a step).
+                                  env={**os.environ, "PYTHONHASHSEED": "0",
+                                       "OPENBLAS_NUM_THREADS": "1"})
         counts.append(int(re.search(r"Collected : (\d+)", proc.stderr).group(1)))
     return (counts[1] - counts[0]) / n
 

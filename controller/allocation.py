@@ -76,6 +76,10 @@ class Allocator:
         self._wy2, self._wn2 = self._wy_rudder ** 2, self._wn ** 2
         self._wz_zb = self._wz_planes * self._z[1]
         self._wm_mb = self._wn * self._m[1]
+        # allocate_list's constants in one tuple (one attribute look-up per call).
+        self._consts = (self._thrust, self.u_min, self._y_dr, self._n_dr, self._wy2, self._wn2,
+                        self._ct, self._k1, self._z[0], self._z[2], self._m[0], self._m[2],
+                        self._wz_planes, self._wn, self._wz_zb, self._wm_mb)
 
     def _propeller(self, x_force: float) -> float:
         """rpm whose thrust r2 Cd0 a|a| equals x_force (clipped at +-1500 rpm)."""
@@ -143,34 +147,35 @@ class Allocator:
         return np.array(ui), np.array(achieved), np.array(residual), authority
 
     def allocate_list(self, tau: list, u_rel: float, nu: list | None = None):
-        """:meth:`allocate` on lists of floats, returning lists (the same arithmetic)."""
+        """:meth:`allocate` on lists of floats, returning lists (the same arithmetic).
+
+        _propeller, _eps_u and the box solver (:meth:`_box_lsq_2x2`, its edges
+        :meth:`_box_edges` and :func:`_edge`) written out with the same operations, in the
+        same order (min(max(x, lo), hi) as the comparisons builtins min and max make): one
+        call instead of up to seven on the controller's step (issue 20)."""
         t0, t1, t2, t3, t4, t5 = tau
         u_rel = float(u_rel)  # numpy scalars would make every operation below slow
-        # _propeller, _eps_u and the box solver's interior case written out (the same
-        # operations; min(max(x, lo), hi) as the comparisons builtins min and max make).
-        q = t0 / self._thrust
+        (thrust, u_min, y_dr, n_dr, wy2, wn2, ct, k1, zs, zsn, ms, msn, wz, wm, wz_zb,
+         wm_mb) = self._consts
+        q = t0 / thrust
         a = math.copysign(math.sqrt(abs(q)), q)
         n = a / 0.012 * 30.0 / math.pi
         n = -RPM_LIMIT if n < -RPM_LIMIT else (RPM_LIMIT if n > RPM_LIMIT else n)
         lim = FIN_LIMIT_RAD
         dr = ds = b = 0.0
-        authority = abs(u_rel) >= self.u_min
+        authority = abs(u_rel) >= u_min
         if authority:
             uu = u_rel * u_rel
-            ey, en = self._y_dr * uu, self._n_dr * uu
-            wy2, wn2 = self._wy2, self._wn2
+            ey, en = y_dr * uu, n_dr * uu
             dr = (wy2 * ey * t1 + wn2 * en * t5) / (wy2 * ey * ey + wn2 * en * en)
             dr = -lim if dr < -lim else (lim if dr > lim else dr)
             an = 0.012 * n * math.pi / 30.0
-            qa = self._ct * an * abs(an) + u_rel * u_rel
+            qa = ct * an * abs(an) + u_rel * u_rel
             sq = math.sqrt(qa) if qa > 0.0 else 0.0
             sgn = 1.0 if n > 0.0 else (-1.0 if n < 0.0 else 0.0)
-            eu = -u_rel + sgn * (sq - abs(u_rel)) * self._k1
-            zs, _, zsn = self._z
-            ms, _, msn = self._m
-            wz, wm = self._wz_planes, self._wn
-            a00, a01 = wz * (zs * uu + zsn * eu * u_rel), self._wz_zb * uu
-            a10, a11 = wm * (ms * uu + msn * eu * u_rel), self._wm_mb * uu
+            eu = -u_rel + sgn * (sq - abs(u_rel)) * k1
+            a00, a01 = wz * (zs * uu + zsn * eu * u_rel), wz_zb * uu
+            a10, a11 = wm * (ms * uu + msn * eu * u_rel), wm_mb * uu
             y0, y1 = wz * t2, wm * t4
             det = a00 * a11 - a01 * a10
             inside = False
@@ -179,7 +184,30 @@ class Allocator:
                 b = (a00 * y1 - a10 * y0) / det
                 inside = -lim <= ds <= lim and -2 * lim <= b <= 2 * lim
             if not inside:
-                ds, b = self._box_edges(a00, a01, a10, a11, y0, y1, -lim, -2 * lim, lim, 2 * lim)
+                # _box_edges: ds at -lim, lim (b by least squares in [-2 lim, 2 lim]), then b
+                # at -2 lim, 2 lim (ds in [-lim, lim]); the first edge of least cost is kept.
+                lo0, lo1, hi0, hi1 = -lim, -2 * lim, lim, 2 * lim
+                best0 = best1 = 0.0
+                best_cost = math.inf
+                denom = a01 * a01 + a11 * a11
+                for bound in (lo0, hi0):
+                    r0, r1 = y0 - a00 * bound, y1 - a10 * bound
+                    xj = (a01 * r0 + a11 * r1) / denom if denom > 0.0 else 0.0
+                    xj = lo1 if xj < lo1 else (hi1 if xj > hi1 else xj)
+                    e0, e1 = r0 - a01 * xj, r1 - a11 * xj
+                    cost = e0 * e0 + e1 * e1
+                    if cost < best_cost:
+                        best_cost, best0, best1 = cost, bound, xj
+                denom = a00 * a00 + a10 * a10
+                for bound in (lo1, hi1):
+                    r0, r1 = y0 - a01 * bound, y1 - a11 * bound
+                    xj = (a00 * r0 + a10 * r1) / denom if denom > 0.0 else 0.0
+                    xj = lo0 if xj < lo0 else (hi0 if xj > hi0 else xj)
+                    e0, e1 = r0 - a00 * xj, r1 - a10 * xj
+                    cost = e0 * e0 + e1 * e1
+                    if cost < best_cost:
+                        best_cost, best0, best1 = cost, xj, bound
+                ds, b = best0, best1
         hb = 0.5 * b
         ui = [dr, ds, 0.0, hb, hb, n]
         if nu is None:

@@ -110,6 +110,8 @@ class RbfNetwork:
             self._c2_aug = np.append(self._c2, 0.0)
         self._neg_inv2s2 = -self._inv2s2
         self._norm = None              # (W, ||W||_F) of the last weight_norm
+        self._scratch = None           # (the [W | h] array, h) whose scratch column holds h
+        self._zeros = np.zeros(self.size)   # features_squashed's min(., 0) (no scalar to convert)
         self._fro = None               # (W, ||W||_F) of the last frobenius
         self._zviews = None            # features_squashed's input buffer and its views
         # features_squashed in one product: the rows [-2 mu_i, ||mu_i||^2 - 1, 1] scaled by
@@ -172,7 +174,7 @@ class RbfNetwork:
         z[-1] = 0.0
         z[-1] = z.dot(z)                       # ||z||^2 + 1
         d = self._aug.dot(z)                   # ndarray.dot: matmul's BLAS call, less overhead
-        np.minimum(d, 0.0, out=d)
+        np.minimum(d, self._zeros, out=d)      # min(., 0) against zeros: the same values
         np.exp(d, d)
         if self.bias:
             d[-1] = 1.0
@@ -218,6 +220,7 @@ class RbfNetwork:
         h = self.features_squashed(lin, squash)
         Wa = self._Wa
         Wa[:, -1] = h
+        self._scratch = (Wa, h)
         out = h.dot(Wa).tolist()
         hh = out.pop()
         return h, out, hh
@@ -240,18 +243,23 @@ class RbfNetwork:
             B[:m, :m] = np.eye(m) * decay
             self._B_decay = decay
         a0, a1, a2, a3, a4, a5 = sA
-        B[m, :m] = (a0 * g, a1 * g, a2 * g, a3 * g, a4 * g, a5 * g)
-        # h into the scratch column again: W may have been assigned since estimate (a
-        # rolled-back advance retried), which leaves that column 0.
+        if m == 6:                       # the whole row at once (its last entry stays 0)
+            B[6] = (a0 * g, a1 * g, a2 * g, a3 * g, a4 * g, a5 * g, 0.0)
+        else:
+            B[m, :m] = (a0 * g, a1 * g, a2 * g, a3 * g, a4 * g, a5 * g)
+        # h into the scratch column again unless estimate's write is still there: W may have
+        # been assigned since (a rolled-back advance retried), which leaves that column 0.
         Wa = self._Wa
-        Wa[:, -1] = h
+        scratch = self._scratch
+        if scratch is None or scratch[0] is not Wa or scratch[1] is not h:
+            Wa[:, -1] = h
         # A new array (its scratch column 0): W is replaced, never edited, so the caller may
         # keep the old one to roll back.
         Wa = Wa.dot(B)
-        norm = math.sqrt(float(np.vdot(Wa, Wa)))
+        norm = math.sqrt(np.vdot(Wa, Wa))
         if self.w_max > 0.0 and norm > self.w_max:
             Wa *= self.w_max / norm
-            norm = math.sqrt(float(np.vdot(Wa, Wa)))
+            norm = math.sqrt(np.vdot(Wa, Wa))
         self._Wa = Wa
         W = self._W = Wa[:, :m]
         self._fro = (W, norm)

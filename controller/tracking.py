@@ -753,8 +753,12 @@ class TrackingController:
         (euler_floats, J nu, the wrapped error, J^-1 acc) are written out here with the same
         operations as kinematics' helpers. The network's layer stays in numpy (48 x 12):
         RbfNetwork.estimate, re-associated (rbf.py)."""
-        eta, nu = self._law_state(eta, nu)
         u, v, w, p, q, r = nu
+        ceil = STATE_CEILINGS
+        # _law_state's test written out (it is called only when a ceiling binds).
+        if math.hypot(u, v, w) > ceil["speed"] or math.hypot(p, q, r) > ceil["rate"]:
+            eta, nu = self._law_state(eta, nu)
+            u, v, w, p, q, r = nu
         K, Jdnu = euler_floats(eta[3], eta[4], eta[5], u, v, w, p, q, r, self._guard)
         R00, R01, R02, R10, R11, R12, R20, R21, R22, cphi, sphi, cth, sth, tth = K
         # J nu (kinematics.j_times, written out)
@@ -785,8 +789,8 @@ class TrackingController:
             mask = self._emask_list
             e, edot = [x * m for x, m in zip(e, mask)], [x * m for x, m in zip(edot, mask)]
         rn = math.hypot(*e)
-        if rn > STATE_CEILINGS["error"]:
-            f = STATE_CEILINGS["error"] / rn
+        if rn > ceil["error"]:
+            f = ceil["error"] / rn
             e = [x * f for x in e]
             rn = math.hypot(*e)
         vc, s, s_norm = self.law.command_list(e, edot)
@@ -900,7 +904,7 @@ class TrackingController:
         # T T^T = [[sec^2, 0, tan sec], [0, 1, 0], [tan sec, 0, sec^2]] (theta only): its
         # largest eigenvalue 1 / (1 - |sin theta|) sets the network's loop gain (at the
         # guarded pitch, like J).
-        theta = abs(float(eta[4]))
+        theta = abs(eta[4])                        # eta: floats (_inputs, the observer's tolist)
         if self._guard < theta:                    # min(theta, guard), as min compares
             theta = self._guard
         s0, s1, s2, s3, s4, s5 = cmd.s
@@ -931,21 +935,29 @@ class TrackingController:
         # Lists throughout; an output list is replaced, never edited, so sharing is safe.
         r0, r1, r2, r3, r4, r5 = residual
         events = float(self.trigger.events + 1 if event else self.trigger.events)
-        out.update({
-            "tau": tau, "alloc": ui, "tau_achieved": achieved,
-            "commands": ui if fins else zero, "tau_ext": zero if self._drives else tau,
-            "tau_d_hat": cmd.tau_d_hat, "eta_ref": eta_d if type(eta_d) is list else eta_d.tolist(),
-            "s_norm": cmd.s_norm,
-            "e_norm": cmd.e_norm if self._los is None else self._path_error_norm(eta),
-            "saturated": saturated,
-            "alloc_residual": math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3 + r4 * r4 + r5 * r5),
-            "fin_authority": 1.0 if authority else 0.0,
-            "W_norm": self.network.frobenius() if self.network is not None else 0.0,
-            "tau_demand": cmd.demand,
-            "capped": 1.0 if getattr(self.law, "capped", "") else 0.0,
-            "tau_computed": computed if self._triggered else tau,
-            "event": (1.0 if event else 0.0) if self._triggered else 1.0, "events": events,
-        })
+        # Item by item (cheaper than a dict literal and update; the same entries).
+        out["tau"] = tau
+        out["alloc"] = ui
+        out["tau_achieved"] = achieved
+        out["commands"] = ui if fins else zero
+        out["tau_ext"] = zero if self._drives else tau
+        out["tau_d_hat"] = cmd.tau_d_hat
+        out["eta_ref"] = eta_d if type(eta_d) is list else eta_d.tolist()
+        out["s_norm"] = cmd.s_norm
+        out["e_norm"] = cmd.e_norm if self._los is None else self._path_error_norm(eta)
+        out["saturated"] = saturated
+        out["alloc_residual"] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3 + r4 * r4 + r5 * r5)
+        out["fin_authority"] = 1.0 if authority else 0.0
+        out["W_norm"] = self.network.frobenius() if self.network is not None else 0.0
+        out["tau_demand"] = cmd.demand
+        out["capped"] = 1.0 if getattr(self.law, "capped", "") else 0.0
+        if self._triggered:
+            out["tau_computed"] = computed
+            out["event"] = 1.0 if event else 0.0
+        else:
+            out["tau_computed"] = tau
+            out["event"] = 1.0
+        out["events"] = events
         if self._thrusters:
             out["n_left"], out["n_right"] = ui[0], ui[1]
         if self.observer is None:

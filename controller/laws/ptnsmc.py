@@ -206,6 +206,12 @@ class Ptnsmc:
         self._cdT2 = self._cd * self.T2
         self._cap = None if caps is None else (*(float(x) for x in caps.scale), float(caps.speed),
                                                float(caps.rate))
+        # command_list's acceleration caps (DemandCaps.block_factors written out): None when
+        # neither is finite (every factor is then 1, whatever the norms).
+        self._acc = None if caps is None or not (caps.accel < math.inf or caps.ang_accel < math.inf) \
+            else (*(float(x) for x in caps.scale), float(caps.accel), float(caps.ang_accel))
+        self._sat = switch == "sat"
+        self._neg_k = -self.k
         #: Which cap bound in the last :meth:`command` ("" when none): diagnostics.
         self.capped = ""
 
@@ -315,16 +321,38 @@ class Ptnsmc:
         d0, d1, d2, d3, d4, d5 = edl
         s0, s1, s2, s3, s4, s5 = s = [d0 + alpha * e0, d1 + alpha * e1, d2 + alpha * e2,
                                       d3 + alpha * e3, d4 + alpha * e4, d5 + alpha * e5]
-        k = -self.k
-        r0, r1, r2, r3, r4, r5 = [k * x for x in switching_list(s, self.switch, self.boundary)]
+        k = self._neg_k
+        if self._sat:
+            # switching_list's sat written out: k * min(max(s_i / Phi_b, -1), 1), the same
+            # comparisons (NaN and signed zeros as there).
+            b = self.boundary
+            x = s0 / b
+            r0 = k * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            x = s1 / b
+            r1 = k * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            x = s2 / b
+            r2 = k * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            x = s3 / b
+            r3 = k * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            x = s4 / b
+            r4 = k * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+            x = s5 / b
+            r5 = k * (-1.0 if x < -1.0 else (1.0 if x > 1.0 else x))
+        else:
+            r0, r1, r2, r3, r4, r5 = [k * x for x in switching_list(s, self.switch, self.boundary)]
         ns = math.hypot(s0, s1, s2, s3, s4, s5)
         if ns > 0.0:
             pw = ns ** self._cd
             g = math.exp(EXP_CEIL if EXP_CEIL < pw else pw) / (self._cdT2 * pw)
             r0, r1, r2, r3, r4, r5 = r0 - s0 * g, r1 - s1 * g, r2 - s2 * g, r3 - s3 * g, r4 - s4 * g, r5 - s5 * g
-        caps = self.caps
-        if caps is not None and (caps.accel < math.inf or caps.ang_accel < math.inf):
-            mu_lin, mu_ang = caps.block_factors((r0, r1, r2, r3, r4, r5), caps.accel, caps.ang_accel)
+        acc = self._acc
+        if acc is not None:
+            # DemandCaps.block_factors (block_norms, then each block into its cap), written out.
+            w0, w1, w2, w3, w4, w5, lin_cap, ang_cap = acc
+            n_lin = math.hypot(w0 * r0, w1 * r1, w2 * r2)
+            n_ang = math.hypot(w3 * r3, w4 * r4, w5 * r5)
+            mu_lin = lin_cap / n_lin if n_lin > lin_cap else 1.0
+            mu_ang = ang_cap / n_ang if n_ang > ang_cap else 1.0
             if mu_lin < 1.0 or mu_ang < 1.0:
                 r0, r1, r2, r3, r4, r5 = (r0 * mu_lin, r1 * mu_lin, r2 * mu_lin, r3 * mu_ang,
                                           r4 * mu_ang, r5 * mu_ang)

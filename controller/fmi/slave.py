@@ -74,6 +74,39 @@ class FmuError(Exception):
     """An error to be reported to the FMI host as fmi2Error with this message."""
 
 
+def _quiet_numpy():
+    """(enter, leave): ``token = enter()`` ... ``leave(token)`` ignores numpy's floating-point
+    errors in between, as ``with np.errstate(all="ignore")`` does (an overflow in a refused
+    evaluation is reported as fmi2Error, not printed into the host).
+
+    numpy >= 2 keeps that state in a context variable: setting it to the error state
+    errstate(all="ignore") builds, made once here, is a fifth of errstate's cost on every
+    getReal and doStep (issue 20). Where that variable is not there, errstate itself."""
+    try:
+        from numpy._core._ufunc_config import _extobj_contextvar, _make_extobj
+        quiet = _make_extobj(all="ignore")
+        token = _extobj_contextvar.set(quiet)
+        try:
+            ok = np.geterr() == {"divide": "ignore", "over": "ignore", "under": "ignore",
+                                 "invalid": "ignore"}
+        finally:
+            _extobj_contextvar.reset(token)
+        if ok:
+            return (lambda: _extobj_contextvar.set(quiet)), _extobj_contextvar.reset
+    except Exception:
+        pass
+
+    def enter():
+        state = np.errstate(all="ignore")
+        state.__enter__()
+        return state
+
+    return enter, (lambda state: state.__exit__(None, None, None))
+
+
+_QUIET_ENTER, _QUIET_LEAVE = _quiet_numpy()
+
+
 class GuardedSlave(Fmi2Slave):
     """pythonfmu slave that reports errors as fmi2Error and completes the XML."""
 
@@ -279,7 +312,7 @@ class GuardedSlave(Fmi2Slave):
 
     def get_real(self, vrs):
         if not self._fresh and self._initialized and not self._terminated:
-            self._refresh(f"getReal at t = {self._time:g} s")
+            self._refresh(self._where_get)
         if self._snapshot is not None and vrs == self._all_outputs:
             if self._fresh and self._values is not None:
                 return self._values          # the evaluation's, taken when it was checked
@@ -336,14 +369,21 @@ class GuardedSlave(Fmi2Slave):
             return []
         return [self.vars[vr].name for vr, v in zip(self._all_outputs, values) if not math.isfinite(v)]
 
-    def _refresh(self, where: str) -> bool:
+    def _where_get(self) -> str:
+        return f"getReal at t = {self._time:g} s"
+
+    def _refresh(self, where) -> bool:
         """Evaluate the outputs at the FMU's time for the inputs set; False (reported, the
-        evaluation undone) if that raised or gave a non-finite output."""
+        evaluation undone) if that raised or gave a non-finite output. ``where()`` names the
+        FMI call in a message (formatted only for one)."""
         self._values = None
         try:
             # Overflow in a refused evaluation is reported as fmi2Error, not printed into the host.
-            with np.errstate(all="ignore"):
+            token = _QUIET_ENTER()
+            try:
                 self.evaluate(self._time)
+            finally:
+                _QUIET_LEAVE(token)
             bad = self._nonfinite_outputs() if self._snapshot is not None else []
             if bad:
                 inputs = f" for the inputs {self._describe()}" if self._describe else ""
@@ -355,8 +395,8 @@ class GuardedSlave(Fmi2Slave):
             try:
                 self.discard()
             except Exception as undo:
-                self.report(f"{where}: undoing the evaluation failed: {describe_exception(undo)}")
-            self.report(f"{where}: {describe_exception(exc)}")
+                self.report(f"{where()}: undoing the evaluation failed: {describe_exception(undo)}")
+            self.report(f"{where()}: {describe_exception(exc)}")
             return False
         self._fresh = True
         return True
@@ -364,7 +404,8 @@ class GuardedSlave(Fmi2Slave):
     def do_step(self, current_time, step_size):
         """Evaluate at ``current_time`` for the inputs set (unless the outputs already are
         that evaluation), then advance over [t, t + h]; the FMU's time becomes t + h."""
-        where = f"doStep at t = {current_time:g} s (h = {step_size:g} s)"
+        def where():
+            return f"doStep at t = {current_time:g} s (h = {step_size:g} s)"
         # The command a master read is the one the step holds: a communication point within
         # rounding of the FMU's time (t_k + h against t_(k+1) computed otherwise) is that time;
         # the guard uses the same tolerance for a point behind it.
@@ -375,10 +416,13 @@ class GuardedSlave(Fmi2Slave):
             if not self._refresh(where):
                 return True
         try:
-            with np.errstate(all="ignore"):
+            token = _QUIET_ENTER()
+            try:
                 self.advance(step_size)
+            finally:
+                _QUIET_LEAVE(token)
         except Exception as exc:   # advance is transactional: the state is as before the call
-            self.report(f"{where}: {describe_exception(exc)}")
+            self.report(f"{where()}: {describe_exception(exc)}")
             return True
         self._time = current_time + step_size
         self._fresh = False

@@ -112,7 +112,7 @@ class RbfNetwork:
         self._norm = None              # (W, ||W||_F) of the last weight_norm
         self._scratch = None           # (the [W | h] array, h) whose scratch column holds h
         self._zeros = np.zeros(self.size)   # features_squashed's min(., 0) (no scalar to convert)
-        self._fro = None               # (W, ||W||_F) of the last frobenius
+        self._fro = None               # ([W | h] array, ||W||_F) of the last frobenius
         self._zviews = None            # features_squashed's input buffer and its views
         # features_squashed in one product: the rows [-2 mu_i, ||mu_i||^2 - 1, 1] scaled by
         # -1 / (2 sigma^2), against [z, 1, ||z||^2 + 1] (the constant slot's 1 is in z . z).
@@ -125,7 +125,9 @@ class RbfNetwork:
         """W_hat (N x 6): the first columns of an (N x 7) array whose last column is
         scratch for :meth:`estimate` and :meth:`adapt` (never part of the weights)."""
         W = self._W
-        if W.base is not self._Wa:        # a copied or unpickled network: re-link the view
+        # Made on the first read after adapt (the step itself reads none), and re-linked for
+        # a copied or unpickled network.
+        if W is None or W.base is not self._Wa:
             W = self._W = self._Wa[:, :-1]
         return W
 
@@ -234,7 +236,8 @@ class RbfNetwork:
         multiplies s^T A first: h_i (sA_j g), not (h_i sA_j) g), and the projection's norm
         is :meth:`frobenius`'s. Four numpy calls instead of eight (issue 20)."""
         g = self.gamma * dt
-        cap = 0.5 / max(hh * loop_gain, 1e-12)
+        x = hh * loop_gain
+        cap = 0.5 / (1e-12 if 1e-12 > x else x)      # max(x, 1e-12) as the builtin compares
         if g > cap:
             g = cap
         decay = math.exp(-g * self.sigma_w) if self.sigma_w > 0.0 else 1.0
@@ -261,19 +264,29 @@ class RbfNetwork:
             Wa *= self.w_max / norm
             norm = math.sqrt(np.vdot(Wa, Wa))
         self._Wa = Wa
-        W = self._W = Wa[:, :m]
-        self._fro = (W, norm)
+        self._W = None                   # the view W is made when read (W)
+        self._fro = (Wa, norm)
         return norm
+
+    def checkpoint(self):
+        """A token of the weights for :meth:`rollback` (the [W | h] array: its weight columns
+        are never edited in place, adapt and the setter replace it)."""
+        return self._Wa
+
+    def rollback(self, token) -> None:
+        """The weights of :meth:`checkpoint`'s token again."""
+        self._Wa = token
+        self._W = None
 
     def frobenius(self) -> float:
         """||W_hat||_F as BLAS's dot of W with itself (re-associated against
         :attr:`weight_norm`'s einsum: 1e-12), computed once per weight array."""
-        W = self.W
         cached = self._fro
-        if cached is not None and cached[0] is W:
+        if cached is not None and cached[0] is self._Wa:
             return cached[1]
+        W = self.W
         norm = math.sqrt(float(np.vdot(W, W)))   # W alone: the scratch column may hold h
-        self._fro = (W, norm)
+        self._fro = (self._Wa, norm)
         return norm
 
     @property

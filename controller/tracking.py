@@ -261,6 +261,7 @@ class TrackingController:
             self.network = RbfNetwork(p["nn_centers"], 12, p["nn_width"], p["nn_gamma"],
                                       p["nn_sigma_w"], p["nn_w_max"], p["nn_seed"], p["nn_bias"] == "on")
         self._s_norm = p["nn_s_norm"]
+        self._s_norm2 = self._s_norm * self._s_norm
         self.observer = self._build_observer(p)
         self._counts = {}
         self._observer_started = False
@@ -517,7 +518,7 @@ class TrackingController:
         if pend is None:
             raise RuntimeError("advance() needs an evaluate() first")
         net, obs = self.network, self.observer
-        W = net.W if net is not None else None     # the network replaces W, never edits it
+        W = net.checkpoint() if net is not None else None   # W is replaced, never edited
         obs_state = obs.get_state() if obs is not None else None
         try:
             if pend.cmd.h is not None:
@@ -534,7 +535,7 @@ class TrackingController:
                 raise ValueError("the observer's estimate became non-finite")
         except BaseException:
             if W is not None:
-                net.W = W
+                net.rollback(W)
             if obs_state is not None:
                 obs.set_state(obs_state)
             raise
@@ -909,8 +910,7 @@ class TrackingController:
             theta = self._guard
         s0, s1, s2, s3, s4, s5 = cmd.s
         if self._s_norm > 0.0:
-            den = 1.0 + (s0 * s0 + s1 * s1 + s2 * s2 + s3 * s3 + s4 * s4 + s5 * s5) / (
-                self._s_norm * self._s_norm)
+            den = 1.0 + (s0 * s0 + s1 * s1 + s2 * s2 + s3 * s3 + s4 * s4 + s5 * s5) / self._s_norm2
             s0, s1, s2, s3, s4, s5 = s0 / den, s1 / den, s2 / den, s3 / den, s4 / den, s5 / den
         l0, l1, l2, l3, l4, l5 = self._lam_list
         x0, x1, x2, x3, x4, x5 = l0 * s0, l1 * s1, l2 * s2, l3 * s3, l4 * s4, l5 * s5

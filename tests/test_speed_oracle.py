@@ -382,6 +382,9 @@ CONFIGS = {
 #: Outputs whose timing issue 18 changed: published at evaluate (before the adaptation /
 #: observer prediction of advance), where the oracle published them after.
 SHIFTED = ("W_norm",)
+#: Outputs added after the oracle was frozen (issue 16: the observer's estimate band, 0 without
+#: an observer, as in every configuration here).
+ADDED = {"estimate_band": 0.0}
 
 
 def _params(cfg):
@@ -421,7 +424,8 @@ def test_step_matches_oracle(name, edges):
     for k, (eta, nu) in enumerate(zip(etas, nus)):
         a = new.step(0.01 * k, 0.01, eta, nu)
         b = old.step(0.01 * k, 0.01, eta, nu)
-        assert set(a) == set(b)
+        assert set(a) == set(b) | set(ADDED)
+        assert all(a[key] == value for key, value in ADDED.items())
         for key, vb in b.items():
             va = a[key]
             if key in SHIFTED:

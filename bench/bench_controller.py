@@ -10,9 +10,12 @@ the event trigger, and the Monte Carlo's per-start cost.
 * ``--montecarlo N``: ``ptnsmc montecarlo paper --n N --law ptnsmc`` on 2 workers, wall time
   and per-start cost (target: 500 starts in <= 10 min);
 * ``--callgrind``: the three step variants counted in instructions by valgrind (repeatable on
-  a loaded machine, where wall-clock ratios are not): 1000 steps minus 0 steps, per step.
+  a loaded machine, where wall-clock ratios are not): 1000 steps minus 0 steps, per step;
+* ``--vs REV``: the same step costs (and counts) of git revision REV's controller, its tree
+  extracted (``git archive``) and run by this file in a subprocess per repeat, interleaved
+  with today's, so that before and after see the same moments of a shared machine.
 
-    python bench/bench_controller.py [--montecarlo 500] [--callgrind]
+    python bench/bench_controller.py [--montecarlo 500] [--callgrind] [--vs REV]
 """
 from __future__ import annotations
 
@@ -93,8 +96,13 @@ def _steps_only(variant: str, n: int) -> None:
         ctl.step(0.01 * k, 0.01, *states[k])
 
 
-def instructions(variant: str, n: int = 1000) -> float:
-    """Instructions per controller step (callgrind), or nan without valgrind."""
+def _tree_args(tree) -> list:
+    return [] if tree is None else ["--_tree", str(tree)]
+
+
+def instructions(variant: str, n: int = 1000, tree=None) -> float:
+    """Instructions per controller step (callgrind), or nan without valgrind; ``tree``: the
+    controller package of that directory instead of this file's (--vs)."""
     if shutil.which("valgrind") is None:
         return float("nan")
     counts = []
@@ -102,13 +110,45 @@ def instructions(variant: str, n: int = 1000) -> float:
         with tempfile.TemporaryDirectory() as tmp:
             proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp}/cg",
                                    sys.executable, __file__, "--_variant", variant, "--_steps",
-                                   str(steps)], capture_output=True, text=True,
+                                   str(steps), *_tree_args(tree)], capture_output=True, text=True,
                                   # One BLAS thread: OpenBLAS's idle worker threads
                                   # otherwise add a varying count (+-20 000 a step).
                                   env={**os.environ, "PYTHONHASHSEED": "0",
                                        "OPENBLAS_NUM_THREADS": "1"})
         counts.append(int(re.search(r"Collected : (\d+)", proc.stderr).group(1)))
     return (counts[1] - counts[0]) / n
+
+
+def _time_variant(variant: str) -> None:
+    """One round of step_cost for a variant (--vs): prints the mean step in us."""
+    from controller.cosim.scenario import Scenario
+    sc = Scenario.load("paper")
+    params = {**sc.controller_params("ptnsmc"), "report_allocation": "on", **VARIANTS[variant]}
+    print(step_cost(params, repeats=1))
+
+
+def _versus(rev: str, callgrind: bool, repeats: int = 5) -> int:
+    """Step costs of today's controller and of revision ``rev``'s, interleaved: per repeat one
+    subprocess round of each (best of ``repeats``); with ``callgrind`` their counts too."""
+    import revision
+    import controller
+    today = Path(controller.__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        old = revision.extract(rev, Path(tmp) / "old")
+        for variant in VARIANTS:
+            best = {"today": math.inf, rev: math.inf}
+            for _ in range(repeats):
+                for name, tree in (("today", today), (rev, old)):
+                    out = subprocess.run([sys.executable, __file__, "--_time", variant, "--_tree",
+                                          str(tree)], capture_output=True, text=True, check=True)
+                    best[name] = min(best[name], float(out.stdout.strip().splitlines()[-1]))
+            line = (f"controller step, {variant}: {best['today']:.1f} us today, {best[rev]:.1f} us at "
+                    f"{rev} ({best[rev] / best['today']:.2f}x)")
+            if callgrind:
+                a, b = instructions(variant, tree=today), instructions(variant, tree=old)
+                line += f"; instructions per step {a:,.0f} today, {b:,.0f} at {rev} ({b / a:.3f}x)"
+            print(line, flush=True)
+    return 0
 
 
 def check_cost(params, starts, repeats=3):
@@ -135,12 +175,22 @@ def main(argv=None) -> int:
     ap.add_argument("--montecarlo", type=int, default=0, help="also time a Monte Carlo of N starts")
     ap.add_argument("--callgrind", action="store_true", help="also count instructions per step")
     ap.add_argument("--steps-only", action="store_true", help="only the step costs (no check)")
+    ap.add_argument("--vs", help="git revision whose controller step to time beside today's")
     ap.add_argument("--_variant", help=argparse.SUPPRESS)
     ap.add_argument("--_steps", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--_tree", help=argparse.SUPPRESS)
+    ap.add_argument("--_time", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args._tree:                    # another revision's package first (--vs)
+        sys.path.insert(0, args._tree)
     if args._variant:
         _steps_only(args._variant, args._steps)
         return 0
+    if args._time:
+        _time_variant(args._time)
+        return 0
+    if args.vs:
+        return _versus(args.vs, args.callgrind)
     from controller.cosim.montecarlo import draw_start
     from controller.cosim.scenario import Scenario
 

@@ -60,6 +60,7 @@ class EventTrigger:
         self.held = None          # normalized command last transmitted
         self.events = 0
         self.last_event_t = -math.inf
+        self._decided = None      # (u, its normalized values) of the last decide, for transmit
 
     def decide(self, t: float, u: np.ndarray) -> bool:
         """True if the command ``u`` (physical units) must be transmitted at time ``t``."""
@@ -73,7 +74,9 @@ class EventTrigger:
         # decision is the same as with abs.
         u0, u1, u2, u3, u4, u5 = u.tolist() if isinstance(u, np.ndarray) else u
         i0, i1, i2, i3, i4, i5 = self.inv_scale
-        x0, x1, x2, x3, x4, x5 = u0 * i0, u1 * i1, u2 * i2, u3 * i3, u4 * i4, u5 * i5
+        x0, x1, x2, x3, x4, x5 = xs = [u0 * i0, u1 * i1, u2 * i2, u3 * i3, u4 * i4, u5 * i5]
+        if type(u) is list:              # transmit(t, u) of the same list takes these values
+            self._decided = (u, xs)
         h0, h1, h2, h3, h4, h5 = self.held
         gap = max(x0 - h0, h0 - x0, x1 - h1, h1 - x1, x2 - h2, h2 - x2, x3 - h3, h3 - x3,
                   x4 - h4, h4 - x4, x5 - h5, h5 - x5)
@@ -85,9 +88,16 @@ class EventTrigger:
         return gap >= self.delta * size + self.m
 
     def transmit(self, t: float, u: np.ndarray) -> None:
-        u0, u1, u2, u3, u4, u5 = u.tolist() if isinstance(u, np.ndarray) else u
-        i0, i1, i2, i3, i4, i5 = self.inv_scale
-        self.held = [u0 * i0, u1 * i1, u2 * i2, u3 * i3, u4 * i4, u5 * i5]
+        decided = self._decided
+        if decided is not None and decided[0] is u:
+            # decide's normalization of this very list (the tracking controller's lists are
+            # replaced, never edited): the same products, not made twice.
+            self.held = decided[1]
+        else:
+            u0, u1, u2, u3, u4, u5 = u.tolist() if isinstance(u, np.ndarray) else u
+            i0, i1, i2, i3, i4, i5 = self.inv_scale
+            self.held = [u0 * i0, u1 * i1, u2 * i2, u3 * i3, u4 * i4, u5 * i5]
+        self._decided = None
         self.events += 1
         self.last_event_t = t
 
@@ -101,3 +111,4 @@ class EventTrigger:
         self.events = int(state.get("events", 0))
         last = state.get("last_event_t")
         self.last_event_t = -math.inf if last is None else float(last)
+        self._decided = None

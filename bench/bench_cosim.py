@@ -158,7 +158,8 @@ def main(argv=None):
           f"{args.seconds / (fmu + py - lib):6.1f} x real time; native / Python {(fmu + py - lib) / fmu:.2f}x")
     if old_fmu:
         of, ol = min(old_fmu), min(old_lib)
-        print(f"  revision {args.vs} (before issues 18 and 20), same run:")
+        what = " (before issues 18 and 20)" if args.vs == revision.BEFORE else ""
+        print(f"  revision {args.vs}{what}, same run:")
         print(f"    FMU loop (its master, its FMUs): {args.seconds / of:6.1f} x real time  "
               f"({of / n * 1e6:6.1f} us/step); today's is {of / fmu:.2f}x faster")
         print(f"    in-process loop:                 {args.seconds / ol:6.1f} x real time  "

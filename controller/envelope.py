@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import copy
 import math
-import time
 from functools import lru_cache
 
 import numpy as np
@@ -54,7 +53,7 @@ from .params import Param
 from .smallmat import linear_map
 
 ENVELOPE_PARAMETERS = [
-    Param("envelope_check", "off", "", "PTNSMC first step (controller/envelope.py): on = the bound "
+    Param("envelope_check", "on", "", "PTNSMC first step (controller/envelope.py): on = the bound "
           "derived for every roll angle, and the law flown on the nominal model at the declared "
           "mass/damping corners, the guarantee refused when the predicted pitch leaves att_envelope; "
           "off = the check's ideal response over att_envelope only", kind="string",
@@ -238,13 +237,13 @@ def predict_envelope(controller, t0: float, eta0, nu0, horizon: float) -> dict:
     Returns ``max_theta_rad``, ``max_phi_rad`` (largest |theta|, |phi| over the corners),
     ``max_rate_rad_s`` (largest |p|, |q|, |r|), ``at_s`` (time after t0 of the largest pitch),
     ``corner`` (mass and damping scale of that run), ``left`` (|theta| left the envelope: the
-    run stops there), ``steps`` (prediction steps flown) and ``wall_s``."""
+    run stops there) and ``steps`` (prediction steps flown); no wall time: the report is part
+    of the controller's state, which must replay exactly."""
     p = controller.params
     envelope = p["att_envelope"]
     band = p["settling_band"]
     h = prediction_step(p)
     n = int(math.ceil(min(horizon, HORIZON_CEILING) / h))
-    wall = time.perf_counter()
     best = {"max_theta_rad": 0.0, "max_phi_rad": 0.0, "max_rate_rad_s": 0.0, "at_s": 0.0,
             "corner": None, "left": False, "steps": 0, "step_s": h}
     drives = controller._drives
@@ -282,7 +281,6 @@ def predict_envelope(controller, t0: float, eta0, nu0, horizon: float) -> dict:
             best.update(max_theta_rad=peak[0], at_s=peak[1], corner=(ms, ds))
         if best["left"]:
             break
-    best["wall_s"] = time.perf_counter() - wall
     return best
 
 

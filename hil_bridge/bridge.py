@@ -265,6 +265,7 @@ class Bridge:
             self.model = config.vehicle_model
         self.model_fits: str | None = None
         self._controller_key = None
+        self._envelope_said = False
         self.telemetry = Telemetry(config.depth_source, config.surface_pressure, config.density)
         self.vclock = VehicleClock()       # the vehicle's time_boot_ms against the local clock
         self.watchdog = Watchdog(config.stale_timeout, config.heartbeat_timeout)
@@ -392,6 +393,15 @@ class Bridge:
             params["restoring"] = "reference"
             self._say("warning", "mismatched nominal model: its restoring forces compensated at the "
                       "reference attitude (restoring = reference; no bound is certified)")
+        if "envelope_check" not in params:
+            # The envelope's attitude prediction runs at the first step (40-180 ms measured on
+            # the SITL scenarios): the first command would go out periods after arming.
+            params["envelope_check"] = "off"
+            if not self._envelope_said:
+                self._envelope_said = True
+                self._say("envelope-check", "off: the bound assumes |roll|, |pitch| <= att_envelope "
+                          "over the run (the first step's attitude prediction, 40-180 ms, would hold "
+                          "the first command; --param envelope_check=on to run it)")
         self._controller_key = self._controller_choice()
         if self.cfg.limit_controller:
             # The vehicle clips at the normalization limit anyway: telling the controller

@@ -146,7 +146,9 @@ def test_paper_start_keeps_its_guarantee_with_the_any_roll_bound():
     ctl, phi, theta, _ = _fly(PAPER, _params(PAPER, envelope_check="on"), {}, 8.0)
     assert ctl.out["bound_guaranteed"] == 1.0
     assert ctl.out["bound_s"] == pytest.approx(10.0 / lam + 40.0, rel=1e-9)
-    assert ctl.out["bound_s"] - PAPER.bound("ptnsmc") == pytest.approx(0.021, abs=0.002)
+    off = TrackingController(_params(PAPER, envelope_check="off")).bound        # over +-45 deg
+    assert ctl.out["bound_s"] - off == pytest.approx(0.021, abs=0.002)
+    assert PAPER.bound("ptnsmc") == pytest.approx(ctl.out["bound_s"], rel=1e-12)   # the default: on
     assert ctl.feasibility["envelope"]["max_theta_rad"] < math.radians(1.0)
     assert phi > ENVELOPE and theta < math.radians(5.0)
 

@@ -148,7 +148,7 @@ def test_scheduled_damping_keeps_the_roll_of_a_fast_design_from_running_away():
     rows = {d: run_case(sc, start, "ptnsmc", {"T_pre": 20.0, "damping": d}) for d in ("scheduled", "linear")}
     for row in rows.values():
         assert row["error"] is None and row["feasible"] and row["settled"]
-        assert row["bound_s"] == pytest.approx(31.73, abs=0.01)
+        assert row["bound_s"] == pytest.approx(31.748, abs=0.01)   # lambda over every roll (envelope_check)
     assert rows["scheduled"]["within_bound"] and rows["scheduled"]["settling_time_s"] < 0.9 * rows["scheduled"]["bound_s"]
     assert rows["linear"]["settling_time_s"] > rows["linear"]["bound_s"]
 

@@ -417,7 +417,9 @@ def test_step_matches_oracle(name, edges):
     outputs equal; with the network off (no re-associated kernel but M x, J x, e . e_dot
     on the path) likewise."""
     params = _params(CONFIGS[name])
-    new = TrackingController(params)
+    # the oracle predates the attitude envelope's verdict (envelope.py, on by default since):
+    # the step is compared with it off
+    new = TrackingController({**params, "envelope_check": "off"})
     old = oracle.tracking.TrackingController(params)
     etas, nus = _edge_states(400) if edges else _states(400)
     worst = 0.0

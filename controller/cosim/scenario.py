@@ -148,13 +148,12 @@ class Scenario:
 
         With T_mode = auto the bound depends on the start: the controller reports it
         (``bound_s``); this is the bound for T = T_pre."""
-        from ..bounds import honest_bound
-        from ..vehicle.nominal import NominalModel
         params = ParamSet(CONTROLLER_PARAMETERS, self.controller_params(law))
         if params["law"] != "ptnsmc":
             return None
-        nominal = NominalModel.from_params(params)
-        return honest_bound(params, params["T_pre"], nominal)["bound_s"]
+        # the controller's own (with envelope_check: lambda over every roll angle, envelope.py)
+        from ..tracking import TrackingController
+        return TrackingController(self.controller_params(law)).bound
 
     def window_from(self) -> float:
         """Start of the common window: ``rmse_from``, or the largest bound rounded up to 5 s;
@@ -194,7 +193,8 @@ def run_scenario(scenario: Scenario, out: Path, fmu_dir: Path | None = None,
         result = cosim.run(scenario.stop_time, progress=progress)
         nominal = NominalModel.from_params(ps)
         metrics = run_metrics(result, scenario.settling_band, scenario.bound(law), nominal,
-                              scenario.window_from())
+                              scenario.window_from(),
+                              ps.vector("Lambda", 6) if ps["observer"] != "none" else None)
         result.meta["scenario"] = scenario.name
         result.meta["law"] = law
         result.meta["metrics"] = metrics
@@ -235,6 +235,17 @@ def summary_table(summary: dict) -> str:
                     f"{peak[0]:.0f} | {peak[1]:.0f} | {peak[2]:.0f} | {peak[5]:.0f} | "
                     f"{fmt(m.get('nn_error_relative'), '.3f')} | {100 * m['saturated_fraction']:.0f} | "
                     f"{fmt(None if m.get('event_share') is None else 100 * m['event_share'], '.1f')} |")
+    if any(m.get("settling_on") == "true_state" for m in summary["laws"].values()):
+        # An observer ran: the verdict and the settling are about the TRUE error.
+        rows += ["", "| law | settling on | band (weighted) | settling, true (s) | into the scenario's band, true (s) | "
+                 "settling, estimate (s) | bound (s) | guaranteed | within bound |", "|---|---|---|---|---|---|---|---|---|"]
+        for law, m in summary["laws"].items():
+            if m.get("settling_on") != "true_state":
+                continue
+            rows.append(f"| {law} | true state | {fmt(m['band_true'], '.3f')} | {fmt(m['settling_time_s'])} | "
+                        f"{fmt(m['settling_time_strict_s'])} | {fmt(m['settling_time_estimate_s'])} | "
+                        f"{fmt(m['bound_s'], '.1f')} | {'-' if m['guaranteed'] is None else ('yes' if m['guaranteed'] else 'no')} | "
+                        f"{'-' if m['within_bound'] is None else ('yes' if m['within_bound'] else 'no')} |")
     if any(m.get("cross_track_rms_m") is not None for m in summary["laws"].values()):
         # LOS guidance (the Otter, the boat): the cross-track error and the propellers.
         rows += ["", "| law | cross-track RMS (m) | cross-track max (m) | from (s) | cross-track RMS from "

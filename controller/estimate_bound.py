@@ -127,12 +127,34 @@ def corner_starts(e0, edot0, Lam, J, d_eta, d_nu):
     return [(e_c, edot0 + sgn * dv), (e_c, edot0 - sgn * dv)]
 
 
-def true_state_verdict(check, law, trajectory, report: dict, e0, edot0, J, Lam, basis: dict) -> dict:
+def perturbation_premise(report: dict, M, mu_mass: float, L_lin: float, L_ang: float) -> str:
+    """ptobs's premise A1 (docs/observers.md: what the model misses in the acceleration is at
+    most L) along the check's reaching phase: the declared added-mass error distorts the
+    acceleration the law commands by up to mu / (1 - mu) of it, |M^-1 tau_peak| per axis.
+    Returns the reason it fails, or ''. (Measured without it: 2 of 20 guaranteed paper starts
+    at +-50 m, seed 777, diverged under ptobs at 100-129 m/s; the premise fails on them by 2.4x
+    and 4.4x in roll, and by up to 9x on starts that did not diverge: conservative.)"""
+    peak = np.abs(np.asarray(report.get("peak_wrench", [0.0] * 6), dtype=float))
+    acc = np.abs(np.linalg.solve(np.asarray(M, dtype=float), peak)) * (mu_mass / max(1.0 - mu_mass, 1e-9))
+    lin, ang = float(np.max(acc[:3])), float(np.max(acc[3:]))
+    if lin <= L_lin and ang <= L_ang:
+        return ""
+    return (f"ptobs premise A1: the reaching phase's declared model error in the acceleration reaches "
+            f"{lin:.3g} m/s2 / {ang:.3g} rad/s2 against ptobs_L_lin {L_lin:g} / ptobs_L_ang {L_ang:g} "
+            "(the observer's convergence is not certified there)")
+
+
+def true_state_verdict(check, law, trajectory, report: dict, e0, edot0, J, Lam, basis: dict,
+                       premise: str = "") -> dict:
     """The first-step report on the TRUE error (module docstring): the check also from the
     initial box's corners (each must be feasible; T and T2 the largest the searches chose),
-    refused where the suite gives no band, the bound T_o + T2/lambda + T and the widened band."""
+    refused where the suite gives no band or the observer's ``premise`` fails, the bound
+    T_o + T2/lambda + T and the widened band."""
     reasons = list(report.get("reasons", []))
     feasible = bool(report["feasible"])
+    if premise:
+        feasible = False
+        reasons.append(premise)
     T, T2 = float(report["T_s"]), float(report["T2_s"])
     bound = float(report["bound_s"])
     corners = []

@@ -25,7 +25,7 @@ import numpy as np
 
 from .allocation import Allocator, OtterAllocator
 from .bounds import honest_bound
-from .estimate_bound import ESTIMATE_PARAMETERS, estimate_basis, true_state_verdict
+from .estimate_bound import ESTIMATE_PARAMETERS, estimate_basis, perturbation_premise, true_state_verdict
 from .envelope import (ENVELOPE_PARAMETERS, any_roll_bound, any_roll_check, envelope_reason,
                        predict_envelope)
 from .feasibility import FEASIBILITY_PARAMETERS, FastCheck
@@ -718,8 +718,13 @@ class TrackingController:
             # the observer's time T_o on top of the bound, the band widened by its error.
             basis = estimate_basis(self.params, self.params["observer"],
                                    [k for k, c in self._counts.items() if c], self.Lam)
+            premise = ""
+            if self.params["observer"] == "ptobs" and report["feasible"]:
+                p = self.params
+                premise = perturbation_premise(report, self.nominal.M, p["uncertainty_mass"],
+                                               p["ptobs_L_lin"], p["ptobs_L_ang"])
             report = true_state_verdict(self._check, self.law, self.trajectory, report, e0, edot0,
-                                        jacobian(eta, self._guard), self.Lam, basis)
+                                        jacobian(eta, self._guard), self.Lam, basis, premise)
             if (report["T_s"], report["T2_s"]) != (self.law.T, self.law.T2):
                 self.law = self.law.with_T(report["T_s"], report["T2_s"])
             self.out["estimate_band"] = basis["estimate_band"]

@@ -76,7 +76,7 @@ def test_first_step_verdict_names_the_suite_and_the_box():
     design cannot absorb (the reason names the box's corner)."""
     ok = run_case(_paper_observed("auv_nav"), {}, stop_time=0.1)
     assert ok["error"] is None and ok["feasible"] is True
-    assert ok["bound_s"] == pytest.approx(10.0 + 51.727, abs=0.01)
+    assert ok["bound_s"] == pytest.approx(10.0 + 51.748, abs=0.01)   # envelope_check: lambda over every roll
     no = run_case(_paper_observed("no_velocity"), {}, stop_time=0.1)
     assert no["feasible"] is False and "no DVL" in no["reason"], no["reason"]
     box = run_case(_paper_observed("auv_nav", obs_p0_vel=100.0), {}, stop_time=0.1)
@@ -108,3 +108,35 @@ def test_paper_start_keeps_the_promise_on_the_true_state():
     settle = settling_time(t, true_err, sc.settling_band + band)
     assert settle <= ctl.out["bound_s"]
     assert settling_time(t, true_err, sc.settling_band) <= ctl.out["bound_s"]
+
+
+def test_ptobs_premise_on_the_reaching_phase():
+    """ptobs's A1 (the model error in the acceleration at most L) along the check's reaching
+    phase: the paper design's roll demand with the declared 20 % added-mass error is beyond
+    ptobs_L_ang = 0.5 rad/s2, so the verdict is refused with the premise named (2 of 20 such
+    starts diverged when they were guaranteed); declared large enough, it is accepted with
+    the observer's derived time on top: bound max(ptobs_T, ptobs_T_pos) + T2/lambda + T."""
+    pt = run_case(_paper_observed("auv_nav", observer="ptobs"), {}, stop_time=0.05)
+    assert pt["feasible"] is False and pt["reason"].startswith("ptobs premise A1"), pt["reason"]
+    ok = run_case(_paper_observed("auv_nav", observer="ptobs", ptobs_L_ang=20.0, ptobs_L_lin=5.0),
+                  {}, stop_time=0.05)
+    assert ok["feasible"] is True, ok["reason"]
+    assert ok["bound_s"] == pytest.approx(60.0 + 51.748, abs=0.01)
+
+
+def test_paper_nav_through_the_fmus_reports_the_true_state(fmu_dir, tmp_path):
+    """The main job's output-feedback scenario (paper-nav) through both FMUs, shortened: the
+    summary states the verdict on the true state (settling_on, the widened band from the FMU's
+    estimate_band output, guaranteed, the bound with T_o) and its table says so."""
+    from controller.cosim.scenario import run_scenario, summary_table
+    sc = Scenario.load("paper-nav")
+    with open(sc.source) as fh:
+        data = json.load(fh)
+    data["stop_time"] = 1.0
+    summary = run_scenario(Scenario.from_dict(data), tmp_path, fmu_dir, progress=False, figures=False)
+    m = summary["laws"]["ptnsmc"]
+    assert m["settling_on"] == "true_state" and m["guaranteed"] is True
+    assert m["band_true"] == pytest.approx(0.05 + 0.2295, abs=1e-3)      # test_basis_from_the_declared_noise
+    assert m["bound_s"] == pytest.approx(10.0 + 51.748, abs=0.01)
+    assert m["settling_time_s"] is None and m["within_bound"] is False     # 1 s: not yet
+    assert "| ptnsmc | true state | 0.279 |" in summary_table(summary)

@@ -5,12 +5,12 @@ import json
 from pathlib import Path
 
 #: The scenarios of the main job, in the README's order.
-SCENARIOS = ("paper", "paper-event", "fins", "otter", "paper-sea")
+SCENARIOS = ("paper", "paper-event", "paper-nav", "fins", "otter", "paper-sea")
 
 
 def run_main_job(out: Path) -> dict:
     """FMUs -> paper scenario (PTNSMC vs finite-time) -> event-triggered paper scenario ->
-    fin scenario -> the Otter USV on the circle (OtterPlant.fmu, PTNSMC vs finite-time) ->
+    the paper scenario with estimated velocities (paper-nav: auv_nav, ukf_dist) -> fin scenario -> the Otter USV on the circle (OtterPlant.fmu, PTNSMC vs finite-time) ->
     the paper scenario in a 2 m sea (paper-sea: the AUV's wave case) -> plant demo."""
     from ..fmi.build import build_all
     from .plant_demo import run_plant_demo

@@ -75,7 +75,7 @@ def lumped_disturbance(result, nominal: NominalModel) -> np.ndarray:
 
 
 def run_metrics(result, band: float, bound: float | None = None, nominal: NominalModel | None = None,
-                window_from: float | None = None) -> dict:
+                window_from: float | None = None, observed_lambda=None) -> dict:
     """DESIGN §9 metrics of one closed-loop run.
 
     ``window_from`` starts the common window (the same for every law of a scenario): the
@@ -83,9 +83,27 @@ def run_metrics(result, band: float, bound: float | None = None, nominal: Nomina
     [window_from, t_end], the transient chattering over [0, window_from]; without it, the
     window starts at half the run. The controller's own honest bound output (``bound_s``,
     PTNSMC) takes precedence over ``bound`` when the run recorded one.
+
+    ``observed_lambda`` (the error weights of a law that acted on an observer's estimate): the
+    settling is measured on the TRUE error ||Lambda (eta - eta_ref)|| into the band widened by
+    the controller's ``estimate_band`` (the promise, docs/controller.md "With an observer"),
+    ``settling_on = true_state``, with the estimate's own settling (its ``e_norm``) beside it.
     """
     t = result.time
     e_norm = result["e_norm"]
+    observed = {}
+    if observed_lambda is not None:
+        err_true = tracking_errors(result.vector("eta"), result.vector("eta_ref"))
+        true_norm = np.linalg.norm(err_true * np.asarray(observed_lambda, dtype=float), axis=1)
+        widen = float(result["estimate_band"][-1]) if result.has("estimate_band") else 0.0
+        ts_est = settling_time(t, e_norm, band)
+        ts_strict = settling_time(t, true_norm, band)
+        observed = {"settling_on": "true_state", "band_true": band + widen,
+                    "settling_time_estimate_s": ts_est if math.isfinite(ts_est) else None,
+                    "settling_time_strict_s": ts_strict if math.isfinite(ts_strict) else None,
+                    "guaranteed": (bool(result["bound_guaranteed"][-1] > 0.5)
+                                   if result.has("bound_guaranteed") else None)}
+        e_norm, band = true_norm, band + widen
     ts = settling_time(t, e_norm, band)
     if result.has("bound_s") and float(result["bound_s"][-1]) > 0.0:
         bound = float(result["bound_s"][-1])      # the controller's own (per start: T_mode auto)
@@ -119,6 +137,7 @@ def run_metrics(result, band: float, bound: float | None = None, nominal: Nomina
         "peak_actuators": {a[6:]: float(np.max(np.abs(result[a]))) for a in actuators if result.has(a)},
         "saturated_fraction": float(np.mean(result["saturated"])) if result.has("saturated") else 0.0,
         "final_W_norm": float(result["W_norm"][-1]) if result.has("W_norm") else None,
+        **observed,
     }
     if result.has("n_left_actual"):
         # The Otter's propellers: peak commands and how long one sat at its limit.

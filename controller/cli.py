@@ -112,7 +112,8 @@ def _cmd_montecarlo(args) -> int:
         if "feasible" in m:
             line += (f"; {m['feasible']} feasible, {m['within_bound_feasible']} of them within the "
                      f"bound, {m['within_bound']} within the bound in all, "
-                     f"{m['guaranteed_late']} guaranteed but late")
+                     f"{m['guaranteed_late']} guaranteed but late, "
+                     f"{m.get('guaranteed_left_envelope', 0)} guaranteed runs left the attitude envelope")
             ub = m["failure_rate_feasible_upper95"]
             if ub is not None:
                 line += f" (failure rate < {100 * ub:.2g} % at 95 %)"

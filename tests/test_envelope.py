@@ -159,3 +159,18 @@ def test_envelope_parameters_are_checked():
         TrackingController({"envelope_step": -0.1})
     with pytest.raises(ParameterError, match="envelope_check"):
         TrackingController({"envelope_check": "maybe"})
+
+
+def test_montecarlo_counts_guaranteed_runs_that_leave_the_envelope():
+    """montecarlo.json's guaranteed_left_envelope: a guaranteed run whose true pitch left
+    att_envelope counts; its roll counts only where the bound was not derived for every roll
+    (envelope_check off); refused runs never count."""
+    from controller.cosim.montecarlo import summarize
+
+    def row(feasible, roll, pitch, check):
+        return {"error": None, "feasible": feasible, "within_bound": True, "settled": True,
+                "settling_time_s": 30.0, "bound_s": 51.7, "r0": 1.0, "reason": "", "predicted_settling_s": 30.0,
+                "peak_roll_deg": roll, "peak_pitch_deg": pitch, "att_envelope_deg": 45.0, "envelope_check": check}
+    rows = [row(True, 80.0, 10.0, "on"), row(True, 10.0, 50.0, "on"), row(True, 80.0, 10.0, "off"),
+            row(False, 10.0, 80.0, "on"), row(True, 44.0, 44.0, "off")]
+    assert summarize(rows)["guaranteed_left_envelope"] == 2

@@ -118,7 +118,7 @@ def run_case(scenario: Scenario, start: dict, law: str = "ptnsmc", overrides: di
     n = int(round(horizon / dt))
     e = np.full(n + 1, math.inf)
     e_hat = None            # the estimate's error, when an observer runs
-    peak = {"speed": 0.0, "tau": [0.0] * 6, "capped": 0}
+    peak = {"speed": 0.0, "tau": [0.0] * 6, "capped": 0, "roll": 0.0, "pitch": 0.0}
     row = {"law": law, "error": None}
     t0 = time.perf_counter()
     ctl = None
@@ -130,6 +130,13 @@ def run_case(scenario: Scenario, start: dict, law: str = "ptnsmc", overrides: di
             e_hat[k] = out["e_norm"]
             e[k] = ctl.error_norm(plant.eta)
         peak["speed"] = max(peak["speed"], plant.speed)
+        # the true attitude the run reaches, against the envelope its bound assumed (issue 16)
+        eta = plant.eta
+        roll, pitch = abs(math.remainder(eta[3], 2.0 * math.pi)), abs(math.remainder(eta[4], 2.0 * math.pi))
+        if roll > peak["roll"]:
+            peak["roll"] = roll
+        if pitch > peak["pitch"]:
+            peak["pitch"] = pitch
         # np.maximum(peak, |tau|) in floats (a NaN, once seen, stays: p != p keeps it)
         peak["tau"] = [p if (p >= a or p != p) else a
                        for p, a in zip(peak["tau"], map(abs, out["tau"]))]
@@ -171,6 +178,10 @@ def run_case(scenario: Scenario, start: dict, law: str = "ptnsmc", overrides: di
         "T2_used": report.get("T2_s"),
         "reason": (report.get("reasons") or [""])[0] if report else "",
         "peak_speed_m_s": peak["speed"],
+        "peak_roll_deg": math.degrees(peak["roll"]),
+        "peak_pitch_deg": math.degrees(peak["pitch"]),
+        "att_envelope_deg": math.degrees(ps["att_envelope"]),
+        "envelope_check": ps["envelope_check"],
         "peak_tau": peak["tau"],
         "capped_fraction": peak["capped"] / (n + 1),
         "final_e_norm": final(e),
@@ -253,6 +264,11 @@ def summarize(rows: list[dict]) -> dict:
             "feasible": len(feasible), "within_bound": len(within),
             "within_bound_feasible": len(within_f),
             "guaranteed_late": guaranteed_late(rows),
+            # guaranteed runs whose true pitch (with envelope_check the roll is covered by the
+            # bound: lambda over every roll) or, without it, roll or pitch left att_envelope
+            "guaranteed_left_envelope": sum(1 for r in feasible if r.get("peak_pitch_deg") is not None and (
+                r["peak_pitch_deg"] > r["att_envelope_deg"] or (
+                    r.get("envelope_check") != "on" and r["peak_roll_deg"] > r["att_envelope_deg"]))),
             "max_settling_over_bound": float(max(ratios)) if ratios else None,
             "max_settling_over_bound_feasible": float(max(ratios_f)) if ratios_f else None,
             "failure_rate_feasible_upper95": clopper_pearson_upper(fails, len(feasible)),
@@ -412,7 +428,7 @@ def _scenario_data(scenario: Scenario) -> dict:
 
 def _write_starts(rows: list[dict], path: Path) -> None:
     columns = ["law", "variant", "seed", "index", "r0", "feasible", "settling_time_s", "bound_s",
-               "within_bound", "settled", "predicted_settling_s", "T_used", "T2_used", "peak_speed_m_s",
+               "within_bound", "settled", "predicted_settling_s", "T_used", "T2_used", "peak_speed_m_s", "peak_roll_deg", "peak_pitch_deg",
                *[f"peak_tau[{i + 1}]" for i in range(6)], "capped_fraction", "final_e_norm",
                "reason", "error", "settling_on", "settling_time_estimate_s", "within_bound_estimate",
                "final_e_norm_estimate"]

@@ -488,3 +488,39 @@ def test_trigger_decisions_match_oracle():
                 new.transmit(t, u.tolist())
                 old.transmit(t, u)
                 assert _same_bits(new.held, old.held)
+
+
+def test_network_rollback_and_trigger_transmit_of_decide_s_list():
+    """RbfNetwork.checkpoint / rollback (the advance's rollback) give back the weights and their
+    norm to the last bit, and the step retried after it is the step without it; the weight view
+    made on the first read after adapt is the [W | h] array's. EventTrigger.transmit of the list
+    decide saw holds the values a fresh copy of it gives."""
+    net = RbfNetwork(8, 12, 2.0, 1.0, 0.1, 0.0, 1, True)
+    twin = RbfNetwork(8, 12, 2.0, 1.0, 0.1, 0.0, 1, True)
+    for k in range(5):
+        lin, sq = rng.normal(size=6).tolist(), rng.normal(size=6).tolist()
+        sA = (rng.normal(size=6) * 100).tolist()
+        h, _, hh = net.estimate(lin, sq)
+        token, W0, n0 = net.checkpoint(), net.W.copy(), net.frobenius()
+        net.adapt(h, hh, [1e3] * 6, 0.01)
+        assert not _same_bits(net.W, W0) and net.W.base is net._Wa
+        net.rollback(token)
+        assert _same_bits(net.W, W0) and net.frobenius() == n0
+        norm = net.adapt(h, hh, sA, 0.01, 1.5)
+        ht, _, hht = twin.estimate(lin, sq)
+        assert twin.adapt(ht, hht, sA, 0.01, 1.5) == norm and _same_bits(net.W, twin.W)
+    from controller.trigger import EventTrigger
+    scale = [100.0, 200.0, 300.0, 10.0, 20.0, 30.0]
+    same, fresh = (EventTrigger("relative", 0.2, 0.05, 1.0, 0.1, scale) for _ in range(2))
+    sent = 0
+    for k in range(300):
+        u = (rng.normal(size=6) * np.array(scale) * rng.choice([0.01, 0.3, 3.0])).tolist()
+        t = 0.01 * k
+        decided = same.decide(t, u)
+        assert decided == fresh.decide(t, list(u))
+        if decided:
+            same.transmit(t, u)
+            fresh.transmit(t, list(u))
+            assert _same_bits(same.held, fresh.held)
+            sent += 1
+    assert 10 < sent < 300

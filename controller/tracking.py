@@ -193,6 +193,34 @@ OPTIONAL_OUTPUTS = ("n_left", "n_right")
 MISSION_OUTPUT_KEYS = tuple(key for key, *_ in MISSION_OUTPUTS)
 
 
+def _recombine_dicts(root, depth: int = 2) -> None:
+    """Rebuild the attribute dicts of ``root`` and of the objects it holds (``depth`` levels) in
+    place: the same attributes and values, the same dict objects.
+
+    Why (issue 20): ``copy.deepcopy`` reads each object's ``__dict__``, and on CPython 3.11 that
+    turns an instance's inline attribute values into a split dict for good, which the
+    interpreter's specialized attribute look-ups cannot read: every later ``self.x`` of the
+    live controller then takes the generic look-up (+22 000 instructions a step, +7.7 %,
+    after the attitude envelope's prediction deep-copies the controller at the first step).
+    Rebuilt (cleared and refilled), each dict is a combined one, which they read again
+    (+5 600 instructions a step left, measured). Nothing is changed but the dicts' layout."""
+    seen, level = set(), [root]
+    for _ in range(depth + 1):
+        nxt = []
+        for obj in level:
+            if id(obj) in seen or isinstance(obj, type):
+                continue
+            seen.add(id(obj))
+            d = getattr(obj, "__dict__", None)
+            if type(d) is not dict:
+                continue
+            items = list(d.items())
+            d.clear()
+            d.update(items)
+            nxt.extend(v for _, v in items)
+        level = nxt
+
+
 def output_names() -> list:
     """FMI names of every output element, in OUTPUTS order."""
     return [key if n == 1 else f"{key}[{i + 1}]" for key, n, _, _ in OUTPUTS for i in range(n)]
@@ -709,6 +737,7 @@ class TrackingController:
             report = dict(report, bound_s=any_roll_bound(self._check, report["bound_s"], report["T2_s"]))
             if report["feasible"]:
                 pred = predict_envelope(self, t, eta, nu, report["bound_s"])
+                _recombine_dicts(self)        # the prediction deep-copied the controller
                 report["envelope"] = pred
                 if pred["max_theta_rad"] > self.params["att_envelope"]:
                     report.update(feasible=False, reasons=list(report.get("reasons", [])) + [

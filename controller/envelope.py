@@ -221,8 +221,14 @@ def prediction_step(params) -> float:
 def _shadow(controller):
     """A copy of the controller as it is at the first step (the law with the T, T2 the check
     chose, the network, the trigger), flying on the model's state: no observer, no first-step
-    check of its own, no allocation it need not compute."""
-    shadow = copy.deepcopy(controller)
+    check of its own, no allocation it need not compute.
+
+    The parameter declarations (``params.table``: frozen :class:`~controller.params.Param`
+    records, never written after construction) are shared, not copied: they were nine tenths
+    of the copy's cost (5.0 of 5.6 ms a corner, issue 20); every value the shadow reads and
+    every state it changes is still its own copy."""
+    table = controller.params.table
+    shadow = copy.deepcopy(controller, {id(table): table})
     shadow.observer = None
     shadow._started = True
     shadow._allocate = shadow._drives

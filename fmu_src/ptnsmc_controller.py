@@ -59,6 +59,21 @@ def output_variables():
     return rows
 
 
+def _snapshot_function(layout):
+    """``f(out)``: the outputs of ``layout`` ((key, vector) in declaration order) as one list,
+    compiled from one list display (``[*out["tau"], ..., out["s_norm"], ...]``): the same
+    values as extending a list key by key, at half the cost per getReal (issue 20)."""
+    items = []
+    for key, vector in layout:
+        if vector:
+            items.append(f"*o[{key!r}]")
+        elif key in OPTIONAL:
+            items.append(f"o.get({key!r}, 0.0)")
+        else:
+            items.append(f"o[{key!r}]")
+    return eval(f"lambda o: [{', '.join(items)}]", {})       # keys are the library's own names
+
+
 class PtnsmcController(_slave.GuardedSlave):
     """Predefined-time neural sliding-mode controller for the NPS AUV II (Xue & Li 2023)."""
 
@@ -110,6 +125,7 @@ class PtnsmcController(_slave.GuardedSlave):
             self.add_real(name, "output", getter, None, unit, desc, depends=depends)
             if i is None or i == 0:
                 self._layout.append((key, i is not None))
+        self._snapshot_expr = None      # built on first use from _layout (_snapshot_function)
         self.enable_output_snapshot(self.all_outputs)
         self.enable_input_bulk(self.set_all_inputs)
         # An evaluation whose outputs are not finite is undone and reported.
@@ -128,16 +144,10 @@ class PtnsmcController(_slave.GuardedSlave):
 
     def all_outputs(self):
         """All outputs in declaration order (tracking.OUTPUTS), for a master that records everything."""
-        o = self.ctl.out
-        values = []
-        for key, vector in self._layout:
-            if vector:
-                values += o[key]
-            elif key in OPTIONAL:
-                values.append(o.get(key, 0.0))
-            else:
-                values.append(o[key])
-        return values
+        snapshot = self._snapshot_expr
+        if snapshot is None:
+            snapshot = self._snapshot_expr = _snapshot_function(self._layout)
+        return snapshot(self.ctl.out)
 
     def describe_inputs(self):
         """The inputs of the step, for an error message."""

@@ -162,6 +162,28 @@ def test_nominal_bias_bit_identical_and_float_kernel_close(kw):
         assert _close(new.M_times(x.tolist()), new.M @ x)
 
 
+@pytest.mark.parametrize("kw", [dict(), dict(damping="scheduled"), dict(vehicle="otter"),
+                                dict(vehicle="bluerov2", damping="scheduled"),
+                                dict(compensate_restoring=False, damping="scheduled")])
+def test_nominal_fused_bias_list_equals_the_method_bit_for_bit(kw):
+    """The generated bias_list (physical Coriolis: M_c nu, C nu, D nu, D_q, g in one body)
+    gives the floats of the method it stands for, signed zeros and both sides of the damping
+    schedule's u0 included, with and without the caller's trigonometry."""
+    model = NominalModel(**kw)
+    assert "bias_list" in vars(model)                   # the fused function is in use
+    for k in range(300):
+        eta = (rng.normal(size=6) * rng.choice([0.01, 1.0, 100.0])).tolist()
+        nu = (rng.normal(size=6) * rng.choice([0.01, 0.5, 1.0, 3.0])).tolist()
+        if k % 5 == 0:
+            nu[k % 6] = -0.0
+        if k % 7 == 0:
+            nu[0] = 1.0                                 # exactly at the schedule's u0
+        trig = None if k % 2 else (math.cos(eta[3]), math.sin(eta[3]), math.cos(eta[4]),
+                                   math.sin(eta[4]))
+        got, want = model.bias_list(eta, nu, trig), NominalModel.bias_list(model, eta, nu, trig)
+        assert _same_bits(np.array(got), np.array(want))
+
+
 def test_allocation_bit_identical():
     new, old = Allocator(), o_allocation.Allocator()
     for _ in range(300):

@@ -211,6 +211,9 @@ class NominalModel:
         self._d_fixed_list = self._d_fixed.tolist() if sched else None
         self._d_sched_list = self._d_sched.tolist() if sched else None
         self._dq_list = self._dq.tolist() if self._dq is not None else None
+        fused = self._fused_bias()
+        if fused is not None:
+            self.bias_list = fused
 
     @classmethod
     def from_params(cls, p) -> "NominalModel":
@@ -286,6 +289,78 @@ class NominalModel:
         else:
             Cnu = self._coriolis_list(self.Mc_times(nu), nu)
         return self._bias_from(Cnu, eta, nu, trig)
+
+    def _fused_bias(self):
+        """:meth:`bias_list` as one generated function, or None where it does not apply.
+
+        For the physical Coriolis (the paper's constant C keeps the numpy product): M_c nu
+        (:attr:`Mc_times`' rows), :meth:`_coriolis_list` and :meth:`_bias_from` written out
+        in one body with this model's constants as literals (``repr`` round-trips floats):
+        the same operations in the same order, so the same floats, without the three calls,
+        their lists and attribute reads of the step's hot path (issue 20)."""
+        if self.coriolis != "physical":
+            return None
+        sched = self._sched_rows is not None
+        consts = (list(self._d_list) + [self._wb, self._zgw] + (self._dq_list or [])
+                  + ([self._sched_u0] + self._d_fixed_list + self._d_sched_list if sched else []))
+        Mc = np.asarray(self.M_c, dtype=float)
+        if Mc.shape != (6, 6) or not np.all(np.isfinite(Mc)) or not all(map(math.isfinite, consts)):
+            return None
+        rows = []
+        for row in Mc.tolist():         # the rows linear_map makes (non-zero entries, in order)
+            terms = [f"{v!r} * n{j}" for j, v in enumerate(row) if v != 0.0]
+            rows.append(" + ".join(terms) if terms else "0.0")
+        d = self._d_list
+        lines = [
+            "def bias_list(eta, nu, trig=None):",
+            "    n0, n1, n2, n3, n4, n5 = nu",
+            f"    a0, a1, a2, b0, b1, b2 = {', '.join(rows)}",
+            # _coriolis_list with (u v w p q r) = (n0 .. n5)
+            "    c0, c1, c2 = n4 * a2 - n5 * a1, n5 * a0 - n3 * a2, n3 * a1 - n4 * a0",
+            "    c3 = n1 * a2 - n2 * a1 + n4 * b2 - n5 * b1",
+            "    c4 = n2 * a0 - n0 * a2 + n5 * b0 - n3 * b2",
+            "    c5 = n0 * a1 - n1 * a0 + n3 * b1 - n4 * b0",
+        ]
+        plain = "    o0, o1, o2, o3, o4, o5 = (" + ", ".join(
+            f"c{i} + {d[i]!r} * n{i}" for i in range(6)) + ")"
+        if sched:
+            # the schedule's clip(u / u0, 0, 1) and rows D_fixed + f D_sched, as _bias_from
+            a, b = self._d_fixed_list, self._d_sched_list
+            lines += [
+                f"    f = n0 / {self._sched_u0!r}",
+                "    f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)",
+                "    if f == 1.0:",
+                "    " + plain,
+                "    else:",
+                "        o0, o1, o2, o3, o4, o5 = (" + ", ".join(
+                    f"c{i} + ({a[i]!r} + f * {b[i]!r}) * n{i}" for i in range(6)) + ")",
+            ]
+        else:
+            lines.append(plain)
+        if self._dq_list is not None:
+            q = self._dq_list
+            lines.append("    o0, o1, o2 = " + ", ".join(
+                f"o{i} + {q[i]!r} * abs(n{i}) * n{i}" for i in range(3)))
+            lines.append("    o3, o4, o5 = " + ", ".join(
+                f"o{i} + {q[i]!r} * abs(n{i}) * n{i}" for i in range(3, 6)))
+        if self.compensate_restoring:
+            wb, zgw = self._wb, self._zgw
+            lines += [
+                "    if trig is None:",
+                "        phi, theta = float(eta[3]), float(eta[4])",
+                "        cth, sth = _cos(theta), _sin(theta)",
+                "        cphi, sphi = _cos(phi), _sin(phi)",
+                "    else:",
+                "        cphi, sphi, cth, sth = trig",
+                f"    return [o0 + {wb!r} * sth, o1 - {wb!r} * cth * sphi, o2 - {wb!r} * cth * cphi,",
+                f"            o3 + {zgw!r} * cth * sphi, o4 + {zgw!r} * sth, o5]",
+            ]
+        else:
+            lines.append("    return [o0, o1, o2, o3, o4, o5]")
+        namespace = {"_cos": math.cos, "_sin": math.sin}
+        exec(compile("\n".join(lines) + "\n", f"<NominalModel.bias_list {self.vehicle}>", "exec"),
+             namespace)
+        return namespace["bias_list"]
 
     def _bias_from(self, Cnu: list, eta, nu: list, trig=None) -> list:
         """C nu + D nu (+ D_q |nu| nu) + g(eta) element by element, in numpy's order

@@ -40,11 +40,35 @@ class DepthProfile:
     dz: float = 0.0
     T: float = 60.0
 
+    def __post_init__(self):
+        # Per-call constants, computed once with the same expressions (the controller step's
+        # hot path, issue 20): T^2, and the whole result before and after the change, where
+        # S and its derivatives are the constants smoothstep5 returns there.
+        flat = self.dz == 0.0 or self.T <= 0.0
+        object.__setattr__(self, "_flat", flat)
+        if not flat:
+            T2 = self.T ** 2
+            object.__setattr__(self, "_T2", T2)
+            object.__setattr__(self, "_before", self._at(0.0, 0.0, 0.0))
+            object.__setattr__(self, "_after", self._at(1.0, 0.0, 0.0))
+
+    def _at(self, s, ds, dds):
+        return self.z0 + self.dz * s, self.dz * ds / self.T, self.dz * dds / self._T2
+
     def __call__(self, t: float):
-        if self.dz == 0.0 or self.T <= 0.0:
+        if self._flat:
             return self.z0, 0.0, 0.0
-        s, ds, dds = smoothstep5(t / self.T)
-        return self.z0 + self.dz * s, self.dz * ds / self.T, self.dz * dds / self.T ** 2
+        tau = t / self.T
+        if tau <= 0.0:
+            return self._before
+        if tau >= 1.0:
+            return self._after
+        # smoothstep5 on (0, 1), written out
+        t2 = tau * tau
+        dz, T = self.dz, self.T
+        return (self.z0 + dz * (t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)),
+                dz * (30.0 * t2 * (1.0 - tau) ** 2) / T,
+                dz * (60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)) / self._T2)
 
 
 @dataclass(frozen=True)
@@ -62,13 +86,16 @@ class CircleTrajectory:
         return tuple(map(np.array, self.lists(t)))
 
     def __post_init__(self):
-        # sin and cos of the start heading, once (the same values each call would compute).
+        # sin and cos of the start heading and the turn rate V / R, once (the same values
+        # each call would compute).
         object.__setattr__(self, "_sc0", (math.sin(self.heading0), math.cos(self.heading0)))
+        object.__setattr__(self, "_w", self.speed / self.radius if self.radius != 0.0 else None)
 
     def lists(self, t: float):
         """:meth:`__call__` as three lists of floats (the same arithmetic)."""
-        V, R = self.speed, self.radius
-        w = V / R
+        V, R, w = self.speed, self.radius, self._w
+        if w is None:                   # radius 0: the division raises, as it always did
+            w = V / R
         psi = self.heading0 + w * t
         s0, c0 = self._sc0
         s, c = math.sin(psi), math.cos(psi)

@@ -249,6 +249,23 @@ def test_euler_floats_bit_identical_at_the_guard_and_raising():
         kinematics.euler_floats(0.1, float("nan"), 0.2, *[0.1] * 6, guard)
 
 
+def test_generated_actuator_forces_bit_identical():
+    """The per-model generated actuator_forces (coefficients as literals) equals the oracle's
+    method to the last bit, commands, signed zeros, u = 0 and n = 0 included."""
+    new, old = ActuatorModel(), o_actuators.ActuatorModel()
+    assert "actuator_forces" in vars(new)               # the generated function is in use
+    for k in range(3000):
+        x = (rng.normal(size=12) * rng.choice([0.0, 1e-3, 0.5, 3.0, 100.0])).tolist()
+        x[11] *= 100.0                                  # propeller rad/s
+        if k % 3 == 0:
+            x[6:11] = [0.0] * 5
+        if k % 5 == 0:
+            x[k % 12] = -0.0
+        if k % 7 == 0:
+            x[0] = x[11] = 0.0
+        assert _same_bits(new.actuator_forces(*x), old.actuator_forces(*x))
+
+
 def test_forces_at_rest_bit_identical_or_declined():
     """forces_at_rest equals actuator_forces at zero commands to the last bit (signed zeros
     included) whenever it answers, and declines (None) where its short form is not proven."""

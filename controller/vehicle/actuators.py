@@ -32,6 +32,47 @@ class ActuatorModel:
         # forces_at_rest's short form needs every coefficient finite and far from overflow.
         coefs = (*self._fx, self._fy, *self._fz, *self._fk, *self._fm, *self._fn, *self._prop)
         self._rest_ok = all(abs(c) < 1e50 for c in coefs)
+        if all(map(math.isfinite, coefs + (PROP_ADVANCE,))):
+            self.actuator_forces = self._generated_forces()
+
+    def _generated_forces(self):
+        """:meth:`actuator_forces` with this model's coefficients as literals (``repr``
+        round-trips floats): the same expressions in the same order, so the same floats,
+        without the attribute reads and tuple unpacking of every call (the allocator's hot
+        path, issue 20)."""
+        (Xrdr, Xqds, Xqdb2, Xvdr, Xwds, Xwdb2, Xdsds, Xdbdb2, Xdrdr,
+         Xqdsn, Xwdsn, Xdsdsn) = map(repr, self._fx)
+        Zds, Zdb2, Zqn, Zwn, Zdsn = map(repr, self._fz)
+        Kpn, Kprop, Kdb2 = map(repr, self._fk)
+        Mqn, Mwn, Mdsn, Mds, Mdb2 = map(repr, self._fm)
+        Nprop, Ndr = map(repr, self._fn)
+        cd0r2, c_ct, inv_k1 = map(repr, self._prop)
+        src = f"""def actuator_forces(u, v, w, p, q, r, dr, ds, db, dbp, dbs, n_rad):
+    uu = u * u
+    an = {PROP_ADVANCE!r} * n_rad
+    aan = an * abs(an)
+    uprop = {cd0r2} * (aan - u * abs(u))
+    qarg = {c_ct} * aan + uu
+    sq = _sqrt(qarg) if qarg > 0.0 else 0.0
+    sgn_n = 1.0 if n_rad > 0.0 else (-1.0 if n_rad < 0.0 else 0.0)
+    eu = -u + sgn_n * (sq - abs(u)) * {inv_k1}
+    euu = eu * u
+    bsum = dbp + dbs
+    X = ({Xrdr} * u * r * dr + ({Xqds} * ds + {Xqdb2} * bsum) * u * q
+         + {Xvdr} * u * v * dr + ({Xwds} * ds + {Xwdb2} * bsum) * u * w
+         + ({Xdsds} * ds * ds + {Xdbdb2} * db * db + {Xdrdr} * dr * dr) * uu
+         + {Xqdsn} * q * ds * eu + {Xwdsn} * w * ds * eu + {Xdsdsn} * ds * ds * euu
+         + uprop)
+    Y = {self._fy!r} * uu * dr
+    Z = uu * ({Zds} * ds + {Zdb2} * bsum) + {Zqn} * q * eu + {Zwn} * w * eu + {Zdsn} * ds * euu
+    K = {Kpn} * p * eu + {Kprop} * uu * u + {Kdb2} * uu * bsum
+    Mm = {Mqn} * q * eu + {Mwn} * w * eu + {Mdsn} * ds * euu + uu * ({Mds} * ds + {Mdb2} * bsum)
+    N = uu * ({Nprop} + {Ndr} * dr)
+    return X, Y, Z, K, Mm, N
+"""
+        namespace = {"_sqrt": math.sqrt}
+        exec(compile(src, "<ActuatorModel.actuator_forces>", "exec"), namespace)
+        return namespace["actuator_forces"]
 
     def actuator_forces(self, u, v, w, p, q, r, dr, ds, db, dbp, dbs, n_rad):
         """(X, Y, Z, K, M, N) of the actuators at relative velocities (u v w p q r), fins in

@@ -74,6 +74,23 @@ def _snapshot_function(layout):
     return eval(f"lambda o: [{', '.join(items)}]", {})       # keys are the library's own names
 
 
+def _bulk_input_function(sensors):
+    """``f(slave, values)``: every input in declaration order (eta, nu, then per sensor of
+    ``sensors`` ((name, size) in declaration order) its readings and its counter) stored as
+    the per-variable setters would, written out for this layout: no loop, slice bounds as
+    literals (issue 20)."""
+    lines = ["def set_all(self, v):", "    self.eta = list(v[0:6])", "    self.nu = list(v[6:12])",
+             "    meas, counts = self.meas, self.counts"]
+    k = 12
+    for name, n in sensors:
+        lines.append(f"    meas[{name!r}] = list(v[{k}:{k + n}])")
+        lines.append(f"    counts[{name!r}] = v[{k + n}]")
+        k += n + 1
+    namespace = {}
+    exec("\n".join(lines) + "\n", namespace)
+    return namespace["set_all"]
+
+
 class PtnsmcController(_slave.GuardedSlave):
     """Predefined-time neural sliding-mode controller for the NPS AUV II (Xue & Li 2023)."""
 
@@ -127,20 +144,18 @@ class PtnsmcController(_slave.GuardedSlave):
                 self._layout.append((key, i is not None))
         self._snapshot_expr = None      # built on first use from _layout (_snapshot_function)
         self.enable_output_snapshot(self.all_outputs)
+        self._bulk_expr = None          # built on first use (_bulk_input_function)
         self.enable_input_bulk(self.set_all_inputs)
         # An evaluation whose outputs are not finite is undone and reported.
         self.describe_inputs_with(self.describe_inputs)
 
     def set_all_inputs(self, values):
         """All inputs in declaration order: eta, nu, then per sensor its readings and counter."""
-        self.eta = list(values[0:6])
-        self.nu = list(values[6:12])
-        k = 12
-        for name, reading in self.meas.items():
-            n = len(reading)
-            self.meas[name] = list(values[k:k + n])
-            self.counts[name] = values[k + n]
-            k += n + 1
+        setter = self._bulk_expr
+        if setter is None:
+            setter = self._bulk_expr = _bulk_input_function(
+                [(name, len(spec[0])) for name, spec in _sensors.SENSORS.items()])
+        setter(self, values)
 
     def all_outputs(self):
         """All outputs in declaration order (tracking.OUTPUTS), for a master that records everything."""

@@ -13,6 +13,7 @@ import numpy as np
 
 #: |cos(theta)| below this is treated as the gimbal-lock singularity of T_zyx.
 COS_THETA_MIN = 1e-6
+_INF = math.inf
 #: Default pitch guard of the controllers' Euler kinematics (rad): beyond it, T_zyx and its
 #: derivatives are evaluated at the guard (see :func:`guarded_pitch`, docs/controller.md).
 PITCH_GUARD = math.radians(80.0)
@@ -204,12 +205,17 @@ def euler_floats(phi, theta, psi, u, v, w, p, q, r, pitch_guard=None):
     R10, R11, R12 = spsi * c0, cpsi * cphi + sphi * s0 * spsi, -cpsi * sphi + s0 * spsi * cphi
     R20, R21, R22 = -s0, c0 * sphi, c0 * cphi
     if pitch_guard is not None and theta == theta:
-        guarded = min(max(theta, -pitch_guard), pitch_guard)
+        # min(max(theta, -guard), guard) as the comparisons max and min make (max(a, b) is b
+        # only if b > a; min(a, b) is b only if b < a), without the two builtin calls
+        lo = -pitch_guard
+        guarded = lo if lo > theta else theta
+        if pitch_guard < guarded:
+            guarded = pitch_guard
         if guarded != theta:
             theta = guarded
             c0, s0 = math.cos(theta), math.sin(theta)
     cth, sth = c0, s0
-    if abs(cth) < COS_THETA_MIN or not math.isfinite(cth):
+    if not COS_THETA_MIN <= abs(cth) < _INF:    # |cos| < min, or not finite (NaN fails both)
         check_pitch(theta)
     tth = sth / cth
     # Position block: R (omega x v).

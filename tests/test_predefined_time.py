@@ -1,7 +1,6 @@
 """The headline evidence of DESIGN §5 in closed loop with the truth plant, on the README's
 design (the paper scenario's PTNSMC, demand-bounded), not on a softer one."""
 import json
-import math
 
 import numpy as np
 import pytest

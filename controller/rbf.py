@@ -269,13 +269,15 @@ class RbfNetwork:
         return norm
 
     def checkpoint(self):
-        """A token of the weights for :meth:`rollback` (the [W | h] array: its weight columns
-        are never edited in place, adapt and the setter replace it)."""
-        return self._Wa
+        """A token of the weights for :meth:`rollback`: the [W | h] array (its weight columns
+        are never edited in place, adapt and the setter replace it) and its cached norm, which
+        a recomputation over the view W could give one ulp apart (another summation order;
+        measured with another numpy build)."""
+        return self._Wa, self._fro
 
     def rollback(self, token) -> None:
-        """The weights of :meth:`checkpoint`'s token again."""
-        self._Wa = token
+        """The weights of :meth:`checkpoint`'s token again, with their norm."""
+        self._Wa, self._fro = token
         self._W = None
 
     def frobenius(self) -> float:

@@ -54,9 +54,9 @@ _POSE_SENSORS = {0: (("pos", 0),), 1: (("pos", 1),), 2: (("pos", 2), ("depth", 0
 _VELOCITY_SENSORS = {"linear": "vel", "angular": "rate"}
 
 
-def _sigma(params: dict, sensor: str, i: int) -> float:
-    return float(params[f"obs_r_{sensor}[{i + 1}]"]) if f"obs_r_{sensor}[{i + 1}]" in params \
-        else float(SENSORS[sensor][2][i])
+def _sigma(params, sensor: str, i: int) -> float:
+    """The observer's declared noise of the sensor's component i (obs_r_<s>[i])."""
+    return float(params[f"obs_r_{sensor}[{i + 1}]"])
 
 
 def estimate_basis(params: dict, observer: str, present, Lam) -> dict:
@@ -89,6 +89,9 @@ def estimate_basis(params: dict, observer: str, present, Lam) -> dict:
         drift = drift_lin if k < 3 else drift_ang
         for s, i in sources:
             if s in present:
+                # The controller is not told the plant's sample rates: the sensors table's
+                # default rate (pos 1 Hz, depth 10 Hz, att 50 Hz) stands for it, conservative
+                # for a faster fix (RTK at 5 Hz), not for one slower than the default.
                 rate = float(SENSORS[s][3])
                 b_eta[k] = min(b_eta[k], 3.0 * _sigma(params, s, i) + drift / rate)
     if not np.all(np.isfinite(b_eta)):

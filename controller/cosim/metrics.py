@@ -92,9 +92,10 @@ def run_metrics(result, band: float, bound: float | None = None, nominal: Nomina
     t = result.time
     e_norm = result["e_norm"]
     observed = {}
+    eta, eta_ref = result.vector("eta"), result.vector("eta_ref")
+    err = tracking_errors(eta, eta_ref)
     if observed_lambda is not None:
-        err_true = tracking_errors(result.vector("eta"), result.vector("eta_ref"))
-        true_norm = np.linalg.norm(err_true * np.asarray(observed_lambda, dtype=float), axis=1)
+        true_norm = np.linalg.norm(err * np.asarray(observed_lambda, dtype=float), axis=1)
         widen = float(result["estimate_band"][-1]) if result.has("estimate_band") else 0.0
         ts_est = settling_time(t, e_norm, band)
         ts_strict = settling_time(t, true_norm, band)
@@ -109,8 +110,6 @@ def run_metrics(result, band: float, bound: float | None = None, nominal: Nomina
         bound = float(result["bound_s"][-1])      # the controller's own (per start: T_mode auto)
     if window_from is None:
         window_from = 0.5 * float(t[-1])
-    eta, eta_ref = result.vector("eta"), result.vector("eta_ref")
-    err = tracking_errors(eta, eta_ref)
     window = t >= window_from - 1e-9
     rmse, rmse_pos = window_rmse(err, window)
     after = t >= ts if math.isfinite(ts) else np.zeros_like(t, dtype=bool)
